@@ -1,0 +1,314 @@
+"""One step of every battlefield as a pure function of the state: the env's hot path.
+
+``StepKernel(config, device)(state, actions) -> (state, out)`` reads and returns plain dicts of
+tensors with no data-dependent Python branching, so the same code runs eagerly or fused by
+``torch.compile`` (equal to float rounding; the random streams are bit-identical).
+
+Layout. The public tensors are ``(n_envs, n_agents, ...)``; the state is stored env-minor,
+``(..., n_envs)``, so every operation runs over long contiguous rows of environments instead
+of tiny trailing dimensions of 2 or 3 (measured on 2 cores: 4x faster eagerly and 3x when
+compiled than the env-major layout). Shapes, with B = n_envs, N = n_uavs, M = n_targets,
+K = n_threats, E = 2M + K + N:
+
+    uav_pos (2, N, B) x/y rows, uav_heading (N, B) radians, uav_speed (N, B) per step,
+    target_pos (2, M, B), target_heading (M, B) index into HEADINGS, target_alive (M, B),
+    fuzzy_target_pos (2, M, B) what the team observes, threat_pos (2, K, B),
+    assignment (N, B) target index, t (B,) step of the episode, draws (B,) steps ever taken
+    (the RNG counter), rng_key (B,), assigned_dist (N, B), in_contact / in_warning
+    (N, K + N, B) contacts of the previous step (to count onsets), capture_step (M, B),
+    expected_time / initial_target (N, B), and the episode accumulators ep_* (B,) or (N, B).
+
+``out`` holds the public views: obs (B, N, D), reward and every reward term (B, N),
+terminated and truncated (B,).
+"""
+
+import math
+
+import torch
+from torch import Tensor
+
+from swarmdeck.env import rng
+from swarmdeck.env.config import EnvConfig
+
+#: The 8 target headings, every 45 degrees, as unit vectors.
+HEADINGS = [(math.cos(k * math.pi / 4), math.sin(k * math.pi / 4)) for k in range(8)]
+
+#: The reward terms reported separately every step, each (B, N), signed, unweighted.
+REWARD_TERMS = (
+    "progress",
+    "capture",
+    "threat_collision",
+    "early_warning",
+    "uav_conflict",
+    "boundary",
+    "time",
+)
+
+State = dict[str, Tensor]
+
+
+def obs_layout(config: EnvConfig) -> dict[str, slice]:
+    """Where each part of a UAV's observation vector lies (see ``StepKernel.observe``)."""
+    N, M, K = config.n_uavs, config.n_targets, config.n_threats
+    sizes = {
+        "own_pos": 2,
+        "own_heading": 2,
+        "own_speed": 1,
+        "assigned_offset": 2,
+        "assigned_distance": 1,
+        "mate_offsets": 2 * (N - 1),
+        "mate_headings": 2 * (N - 1),
+        "target_offsets": 2 * M,
+        "target_alive": M,
+        "target_mine": M,
+        "threat_offsets": 2 * K,
+        "threat_visible": K,
+        "time": 1,
+    }
+    layout, start = {}, 0
+    for name, size in sizes.items():
+        layout[name] = slice(start, start + size)
+        start += size
+    return layout
+
+
+def obs_dim(config: EnvConfig) -> int:
+    """Length of one UAV's observation vector."""
+    return int(obs_layout(config)["time"].stop)
+
+
+class StepKernel:
+    """The step function of one config, with its constant tensors built once on the device."""
+
+    def __init__(self, config: EnvConfig, device: torch.device) -> None:
+        c = config
+        N, M, K = c.n_uavs, c.n_targets, c.n_threats
+        self.config = config
+        self.headings = torch.tensor(HEADINGS, dtype=torch.float32, device=device).T.contiguous()
+        self.rows = torch.arange(N, device=device)
+        self.target_ids = torch.arange(M, device=device)[:, None]  # (M, 1)
+        self.mates = torch.tensor(
+            [[j for j in range(N) if j != i] for i in range(N)], dtype=torch.long, device=device
+        ).reshape(N, N - 1)
+        # Contact thresholds against [threat zones..., teammates...]; a UAV never touches itself.
+        touch = [c.uav_radius + c.threat_radius] * K + [2 * c.uav_radius] * N
+        self.touch = torch.tensor(touch, device=device)[None, :, None]  # (1, K + N, 1)
+        self.warn = self.touch + c.warning_margin
+        not_self = torch.ones(N, K + N, dtype=torch.bool, device=device)
+        not_self[self.rows, K + self.rows] = False
+        self.not_self = not_self[..., None]  # (N, K + N, 1)
+        self.lanes = rng.lane_offsets(4 * M, device)
+
+    def compile(self) -> None:
+        """Fuse each stage of the step with ``torch.compile``. The stages stay separate graphs
+        on purpose: their outputs are then materialised once, instead of being recomputed
+        inside every consumer (measured: one whole-step graph ran 2.6x slower)."""
+        self.move = torch.compile(self.move, dynamic=False)  # type: ignore[method-assign]
+        self.events = torch.compile(self.events, dynamic=False)  # type: ignore[method-assign]
+        self.observe = torch.compile(self.observe, dynamic=False)  # type: ignore[method-assign]
+
+    # ------------------------------------------------------------------------ the step
+    def __call__(self, state: State, actions: Tensor) -> tuple[State, State]:
+        """Advance every environment one step; ``actions`` (B, N, 2) in [-1, 1] (clipped)."""
+        # ALGO LOGIC (environment): the order of one step is the model of the paper's world.
+        state, boundary = self.move(state, actions)
+        state, out = self.events(state, boundary)
+        out["obs"] = self.observe(state)
+        return state, out
+
+    def move(self, state: State, actions: Tensor) -> tuple[State, Tensor]:
+        """UAVs fly, targets move, the team observes fuzzy target positions."""
+        c = self.config
+        s = dict(state)
+        boundary = self._fly_uavs(s, actions.permute(2, 1, 0))
+        u = rng.uniforms(s["rng_key"], s["draws"], self.lanes).T.reshape(4, c.n_targets, -1)
+        s["draws"] = s["draws"] + 1
+        self._move_targets(s, u)
+        radius = torch.sqrt(-2.0 * torch.log1p(-u[2]))  # Box-Muller from (u2, u3)
+        angle = (2 * math.pi) * u[3]
+        noise = torch.stack((radius * angle.cos(), radius * angle.sin()))
+        s["fuzzy_target_pos"] = s["target_pos"] + c.target_position_noise * noise
+        return s, boundary
+
+    def events(self, state: State, boundary: Tensor) -> tuple[State, State]:
+        """Contacts, captures, re-assignment, the reward terms and the episode counts."""
+        c = self.config
+        M, K = c.n_targets, c.n_threats
+        s = dict(state)
+        rel = relative_positions(s)  # (2, N, E, B)
+        dist = (rel[0].square() + rel[1].square()).sqrt()  # (N, E, B)
+        target_dist = dist[:, M : 2 * M]
+        alive_before = s["target_alive"]
+        touching = (target_dist <= c.capture_radius) & alive_before  # (N, M, B)
+        captured_now = touching.any(0)
+        s["target_alive"] = alive_before & ~captured_now
+        s["t"] = s["t"] + 1
+        s["capture_step"] = torch.where(captured_now, s["t"], s["capture_step"])
+
+        closed = s["assigned_dist"] - target_dist.gather(1, s["assignment"][:, None])[:, 0]
+        s["assignment"] = self._reassign(s)
+        s["assigned_dist"] = target_dist.gather(1, s["assignment"][:, None])[:, 0]
+
+        body_dist = dist[:, 2 * M :]  # (N, K + N, B): threat zones, then teammates
+        contact = (body_dist < self.touch) & self.not_self
+        warning = (body_dist < self.warn) & self.not_self
+        new_contact = contact & ~s["in_contact"]
+        new_warning = warning & ~s["in_warning"]
+        s["in_contact"], s["in_warning"] = contact, warning
+
+        terminated = ~s["target_alive"].any(0)
+        running = (~terminated).to(torch.float32).expand(c.n_uavs, -1)
+        f32 = torch.float32
+        terms = {
+            "progress": c.progress_weight * closed,
+            "capture": c.capture_bonus * touching.sum(1).to(f32),
+            "threat_collision": -c.threat_penalty * contact[:, :K].sum(1).to(f32),
+            "early_warning": -c.warning_penalty * warning.sum(1).to(f32),
+            "uav_conflict": -c.conflict_penalty * contact[:, K:].sum(1).to(f32),
+            "boundary": -c.boundary_penalty * boundary.to(f32),
+            "time": -c.time_penalty * running,
+        }
+        local = sum(terms.values(), torch.zeros_like(closed))  # (N, B)
+        reward = c.local_reward_weight * local + c.global_reward_weight * local.mean(
+            0, keepdim=True
+        )
+        truncated = (s["t"] >= c.max_steps) & ~terminated
+
+        s["ep_reward"] = s["ep_reward"] + local.sum(0)
+        s["ep_path_length"] = s["ep_path_length"] + s["uav_speed"]
+        s["ep_tec"] = s["ep_tec"] + new_contact[:, :K].sum((0, 1))
+        # A UAV pair appears twice (i sees j, j sees i): halve to count pairs.
+        s["ep_uav_conflicts"] = s["ep_uav_conflicts"] + new_contact[:, K:].sum((0, 1)) * 0.5
+        s["ep_early_warnings"] = (
+            s["ep_early_warnings"]
+            + new_warning[:, :K].sum((0, 1))
+            + new_warning[:, K:].sum((0, 1)) * 0.5
+        )
+        s["ep_boundary_hits"] = s["ep_boundary_hits"] + boundary.sum(0)
+
+        out = {name: value.T.contiguous() for name, value in terms.items()}
+        out["reward"] = reward.T.contiguous()
+        out["terminated"], out["truncated"] = terminated, truncated
+        return s, out
+
+    def _fly_uavs(self, s: State, actions: Tensor) -> Tensor:
+        """Eqs. (1)-(4), semi-implicit Euler: phi += omega, then (x, y) += v (cos phi, sin phi).
+        UAVs are held inside the arena; returns (N, B) true where one was held."""
+        c = self.config
+        actions = actions.clamp(-1.0, 1.0)  # (2, N, B)
+        speed = (actions[0] + 1.0) * (0.5 * c.uav_max_speed)
+        heading = s["uav_heading"] + actions[1] * c.uav_max_turn_rate
+        heading = torch.remainder(heading + math.pi, 2 * math.pi) - math.pi
+        direction = torch.stack((heading.cos(), heading.sin()))
+        moved = s["uav_pos"] + speed * direction
+        limit = c.arena_half_size - c.uav_radius
+        held = moved.clamp(-limit, limit)
+        s["uav_pos"], s["uav_heading"], s["uav_speed"] = held, heading, speed
+        return (held != moved).any(0)
+
+    def _move_targets(self, s: State, u: Tensor) -> None:
+        """Bernoulli switch among 8 headings, a speed drawn each step below the UAVs' (eq. 5),
+        optional evasion, and a bounce off the boundary (targets patrol inside the arena)."""
+        c = self.config
+        heading = s["target_heading"]
+        if c.target_turn_prob > 0:
+            # u0 < p switches; u0 / p is then uniform in [0, 1) and picks the new heading.
+            redraw = (u[0] * (8.0 / c.target_turn_prob)).long().clamp(max=7)
+            heading = torch.where(u[0] < c.target_turn_prob, redraw, heading)
+        speed = c.target_min_speed + (c.target_max_speed - c.target_min_speed) * u[1]
+        if c.target_evasive:
+            heading, speed = self._evade(s, heading, speed)
+        pos = s["target_pos"] + (speed * s["target_alive"]) * self.headings[:, heading]
+        limit = c.arena_half_size - c.target_radius
+        out = pos.abs() > limit
+        pos = torch.where(out, pos.sign() * (2 * limit) - pos, pos)
+        heading = torch.where(out[0], (4 - heading).remainder(8), heading)
+        heading = torch.where(out[1], (8 - heading).remainder(8), heading)
+        s["target_pos"], s["target_heading"] = pos, heading
+
+    def _evade(self, s: State, heading: Tensor, speed: Tensor) -> tuple[Tensor, Tensor]:
+        """A target with a UAV inside its detection radius flees it at top speed, along the
+        nearest of the 8 headings to straight away."""
+        c = self.config
+        away = s["target_pos"][:, :, None] - s["uav_pos"][:, None]  # (2, M, N, B)
+        dist = (away[0].square() + away[1].square()).sqrt()  # (M, N, B)
+        nearest = dist.argmin(1, keepdim=True)  # (M, 1, B)
+        near_dist = dist.gather(1, nearest)[:, 0]
+        vec = away.gather(2, nearest[None].expand(2, -1, -1, -1))[:, :, 0]  # (2, M, B)
+        flee = torch.round(torch.atan2(vec[1], vec[0]) / (math.pi / 4)).long()
+        threatened = near_dist < c.target_detection_radius
+        heading = torch.where(threatened, flee.remainder(8), heading)
+        speed = torch.where(threatened, torch.full_like(speed, c.target_max_speed), speed)
+        return heading, speed
+
+    def _reassign(self, s: State) -> Tensor:
+        """§3.4: each UAV whose target was taken, in index order, takes the nearest living
+        target by fuzzy position, preferring one that no teammate holds. (N, B)."""
+        alive, assignment = s["target_alive"], s["assignment"]
+        lost = ~alive.gather(0, assignment) & alive.any(0)  # (N, B)
+        if not torch.compiler.is_compiling() and not bool(lost.any()):
+            return assignment  # eager shortcut; the compiled path is branch-free
+        mine = assignment[:, None] == self.target_ids  # (N, M, B)
+        held = (mine & ~lost[:, None]).any(0)  # (M, B) targets kept by UAVs that still have one
+        offset = s["fuzzy_target_pos"][:, None] - s["uav_pos"][:, :, None]  # (2, N, M, B)
+        fuzzy_dist = (offset[0].square() + offset[1].square()).sqrt()
+        penalty = 1e4 * (~alive).to(torch.float32)
+        columns = []
+        for i in range(self.config.n_uavs):
+            cost = fuzzy_dist[i] + 100.0 * held.to(torch.float32) + penalty  # (M, B)
+            choice = cost.argmin(0)
+            columns.append(torch.where(lost[i], choice, assignment[i]))
+            held = held | ((choice == self.target_ids) & lost[i])
+        return torch.stack(columns)
+
+    # --------------------------------------------------------------------- observation
+    def observe(self, s: State) -> Tensor:
+        """Each UAV's incomplete view, (B, N, D), lengths scaled by the arena's half size, in
+        the order of ``obs_layout`` (pairs of coordinates as all x, then all y):
+
+        own position, heading (cos, sin), speed / max | assigned target's fuzzy offset and
+        distance | teammates' offsets and headings | every target's fuzzy offset (zero once
+        captured), alive flag, is-mine flag | every threat zone's offset and visibility flag,
+        zeros outside the sensing range | elapsed fraction of the episode. No target heading
+        or speed is observed, nor any threat zone beyond the sensing range.
+        """
+        c = self.config
+        N, M, K = c.n_uavs, c.n_targets, c.n_threats
+        rel = relative_positions(s)
+        B = rel.shape[-1]
+        scale = 1.0 / c.arena_half_size
+        heading = torch.stack((s["uav_heading"].cos(), s["uav_heading"].sin()))  # (2, N, B)
+        alive = s["target_alive"][None].expand(N, M, B)
+        fuzzy = rel[:, :, :M] * scale * alive  # (2, N, M, B)
+        index = s["assignment"][None, :, None].expand(2, N, 1, B)
+        assigned = fuzzy.gather(2, index)[:, :, 0]  # (2, N, B)
+        threats = rel[:, :, 2 * M : 2 * M + K]  # (2, N, K, B)
+        visible = threats.square().sum(0) <= (c.sensing_range + c.threat_radius) ** 2
+        mates = rel[:, :, 2 * M + K :][:, self.rows[:, None], self.mates] * scale
+
+        def rows(x: Tensor) -> Tensor:  # (2, N, P, B) -> (2P, N, B)
+            return x.transpose(1, 2).reshape(-1, N, B)
+
+        mine = s["assignment"][:, None] == self.target_ids
+        parts = [
+            s["uav_pos"] * scale,
+            heading,
+            (s["uav_speed"] / c.uav_max_speed)[None],
+            assigned,
+            (assigned[0].square() + assigned[1].square()).sqrt()[None],
+            rows(mates),
+            rows(heading[:, self.mates]),
+            rows(fuzzy),
+            alive.to(torch.float32).transpose(0, 1),
+            mine.to(torch.float32).transpose(0, 1),
+            rows(threats * scale * visible),
+            visible.to(torch.float32).transpose(0, 1),
+            (s["t"].to(torch.float32) / c.max_steps).expand(1, N, B),
+        ]
+        return torch.cat(parts).permute(2, 1, 0).contiguous()
+
+
+def relative_positions(s: State) -> Tensor:
+    """(2, N, E, B): fuzzy targets, true targets, threat zones, UAVs, minus each UAV."""
+    others = torch.cat((s["fuzzy_target_pos"], s["target_pos"], s["threat_pos"], s["uav_pos"]), 1)
+    return others[:, None] - s["uav_pos"][:, :, None]

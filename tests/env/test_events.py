@@ -1,0 +1,133 @@
+"""Collisions, early warnings, conflicts, captures and re-assignment, built by hand."""
+
+import pytest
+import torch
+
+from tests.env.conftest import HOVER, act, hand_env
+
+
+def test_threat_collision_is_counted_once_per_entry_and_paid_every_step() -> None:
+    # UAV centre 0.1 from the zone centre: inside 0.05 + 0.09 = 0.14.
+    env = hand_env([[0.0, 0.0]], [[-0.8, -0.8]], threat_pos=[[0.1, 0.0]], max_steps=3)
+    for _ in range(2):
+        out = env.step(act(HOVER))
+        assert out.reward_terms["threat_collision"][0, 0].item() == pytest.approx(-10.0)
+        assert out.reward_terms["early_warning"][0, 0].item() == pytest.approx(-1.0)
+    out = env.step(act(HOVER))
+    assert out.episode is not None
+    assert out.episode["tec"][0].item() == 1.0
+    assert out.episode["early_warnings"][0].item() == 1.0
+
+
+def test_leaving_and_reentering_counts_two_collisions() -> None:
+    env = hand_env(
+        [[0.0, 0.0]],
+        [[-0.8, -0.8]],
+        threat_pos=[[0.05, 0.0]],
+        max_steps=40,
+        uav_heading=[3.14159265],
+    )
+    # Fly west out of the zone (and its margin), turn around, fly back in.
+    for _ in range(8):
+        env.step(act((1.0, 0.0)))
+    for _ in range(4):
+        env.step(act((-1.0, 1.0)))
+    for _ in range(12):
+        env.step(act((1.0, 0.0)))
+    assert float(env.state["ep_tec"][0]) == 2.0
+    assert float(env.state["ep_early_warnings"][0]) == 2.0
+
+
+def test_early_warning_margin_without_collision() -> None:
+    # 0.16 from the centre: outside 0.14 (collision), inside 0.14 + 0.05 (margin).
+    env = hand_env([[0.0, 0.0]], [[-0.8, -0.8]], threat_pos=[[0.16, 0.0]])
+    out = env.step(act(HOVER))
+    assert out.reward_terms["threat_collision"][0, 0].item() == 0.0
+    assert out.reward_terms["early_warning"][0, 0].item() == pytest.approx(-1.0)
+    assert float(env.state["ep_tec"][0]) == 0.0
+    assert float(env.state["ep_early_warnings"][0]) == 1.0
+
+
+def test_uav_uav_conflict_counts_the_pair_once() -> None:
+    env = hand_env([[0.0, 0.0], [0.08, 0.0]], [[-0.8, -0.8], [0.8, 0.8]])
+    out = env.step(act(HOVER, HOVER))
+    assert out.reward_terms["uav_conflict"][0].tolist() == pytest.approx([-5.0, -5.0])
+    assert out.reward_terms["early_warning"][0].tolist() == pytest.approx([-1.0, -1.0])
+    assert float(env.state["ep_uav_conflicts"][0]) == 1.0
+    assert float(env.state["ep_early_warnings"][0]) == 1.0
+
+
+def test_uavs_in_each_others_margin_only() -> None:
+    env = hand_env([[0.0, 0.0], [0.12, 0.0]], [[-0.8, -0.8], [0.8, 0.8]])
+    out = env.step(act(HOVER, HOVER))
+    assert out.reward_terms["uav_conflict"][0].tolist() == [0.0, 0.0]
+    assert out.reward_terms["early_warning"][0].tolist() == pytest.approx([-1.0, -1.0])
+
+
+def test_capture_pays_the_bonus_and_removes_the_target() -> None:
+    env = hand_env([[0.0, 0.0], [-0.5, -0.5]], [[0.11, 0.0], [0.8, 0.8]])
+    out = env.step(act(HOVER, HOVER))
+    assert out.reward_terms["capture"][0].tolist() == [10.0, 0.0]
+    assert env.target_alive[0].tolist() == [False, True]
+    assert not bool(out.terminated[0])
+    obs_alive = env.obs[0, 0, 5 + 3 + 4 + 4 : 5 + 3 + 4 + 4 + 2]
+    assert obs_alive.tolist() == [0.0, 1.0]
+
+
+def test_uav_that_meets_another_target_takes_it_and_the_loser_is_reassigned() -> None:
+    # UAV 1 sits on target 0 (UAV 0's); UAV 0 is left without a target and takes the nearest
+    # free one by fuzzy position: target 2 (near it), not target 1 (held by UAV 1) or 0 (dead).
+    env = hand_env(
+        [[0.0, 0.0], [0.6, 0.6], [-0.6, 0.6]],
+        [[0.6, 0.65], [0.3, 0.0], [-0.6, -0.6]],
+    )
+    env.step(act(HOVER, HOVER, HOVER))
+    assert env.target_alive[0].tolist() == [False, True, True]
+    assert env.assignment[0].tolist() == [2, 1, 2] or env.assignment[0].tolist() == [1, 1, 2]
+    # Target 1 is held by UAV 1, target 2 by UAV 2: both are taken, so UAV 0 shares the
+    # nearest (target 1 at distance 0.3).
+    assert env.assignment[0].tolist() == [1, 1, 2]
+
+
+def test_reassignment_prefers_a_free_target() -> None:
+    env = hand_env(
+        [[0.0, 0.0], [0.6, 0.6]],
+        [[0.6, 0.65], [0.3, 0.0], [-0.7, -0.7]],
+        n_uavs=2,
+    )
+    # UAVs 0 and 1 hold targets 0 and 1; target 2 is free. UAV 1 captures target 0.
+    env.step(act(HOVER, HOVER))
+    assert env.assignment[0].tolist()[0] == 2
+
+
+def test_episode_ends_when_every_target_is_captured() -> None:
+    env = hand_env([[0.0, 0.0], [0.5, 0.5]], [[0.1, 0.0], [0.5, 0.6]])
+    out = env.step(act(HOVER, HOVER))
+    assert bool(out.terminated[0])
+    assert not bool(out.truncated[0])
+    assert out.episode is not None
+    assert out.episode["capture_rate"][0].item() == 1.0
+    assert out.episode["episode_length"][0].item() == 1.0
+
+
+def test_truncation_at_the_step_limit() -> None:
+    env = hand_env([[0.0, 0.0]], [[0.8, 0.8]], max_steps=5)
+    for _ in range(4):
+        out = env.step(act(HOVER))
+        assert not bool(out.done[0])
+    out = env.step(act(HOVER))
+    assert bool(out.truncated[0])
+    assert not bool(out.terminated[0])
+
+
+def test_reward_mixes_local_and_global_terms() -> None:
+    env = hand_env(
+        [[0.0, 0.0], [0.5, 0.5]],
+        [[0.11, 0.0], [-0.8, 0.8]],
+        local_reward_weight=0.0,
+        global_reward_weight=1.0,
+    )
+    out = env.step(act(HOVER, HOVER))
+    local = sum(out.reward_terms.values())
+    assert isinstance(local, torch.Tensor)
+    assert out.reward[0].tolist() == pytest.approx([local[0].mean().item()] * 2)
