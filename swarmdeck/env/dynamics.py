@@ -111,16 +111,20 @@ class StepKernel:
     def __call__(self, state: State, actions: Tensor) -> tuple[State, State]:
         """Advance every environment one step; ``actions`` (B, N, 2) in [-1, 1] (clipped)."""
         # ALGO LOGIC (environment): the order of one step is the model of the paper's world.
-        state, boundary = self.move(state, actions)
-        state, out = self.events(state, boundary)
+        state, boundary, flown = self.move(state, actions)
+        state, out = self.events(state, boundary, flown)
         out["obs"] = self.observe(state)
         return state, out
 
-    def move(self, state: State, actions: Tensor) -> tuple[State, Tensor]:
-        """UAVs fly, targets move, the team observes fuzzy target positions."""
+    def move(self, state: State, actions: Tensor) -> tuple[State, Tensor, Tensor]:
+        """UAVs fly, targets move, the team observes fuzzy target positions. Returns the
+        state, where UAVs were held at the boundary (N, B) and the distance each flew (N, B)."""
         c = self.config
         s = dict(state)
+        before = s["uav_pos"]
         boundary = self._fly_uavs(s, actions.permute(2, 1, 0))
+        moved = s["uav_pos"] - before
+        flown = (moved[0].square() + moved[1].square()).sqrt()
         u = rng.uniforms(s["rng_key"], s["draws"], self.lanes).T.reshape(4, c.n_targets, -1)
         s["draws"] = s["draws"] + 1
         self._move_targets(s, u)
@@ -128,9 +132,9 @@ class StepKernel:
         angle = (2 * math.pi) * u[3]
         noise = torch.stack((radius * angle.cos(), radius * angle.sin()))
         s["fuzzy_target_pos"] = s["target_pos"] + c.target_position_noise * noise
-        return s, boundary
+        return s, boundary, flown
 
-    def events(self, state: State, boundary: Tensor) -> tuple[State, State]:
+    def events(self, state: State, boundary: Tensor, flown: Tensor) -> tuple[State, State]:
         """Contacts, captures, re-assignment, the reward terms and the episode counts."""
         c = self.config
         M, K = c.n_targets, c.n_threats
@@ -156,8 +160,10 @@ class StepKernel:
         new_warning = warning & ~s["in_warning"]
         s["in_contact"], s["in_warning"] = contact, warning
 
-        terminated = ~s["target_alive"].any(0)
-        running = (~terminated).to(torch.float32).expand(c.n_uavs, -1)
+        # An episode ends once: when its last target falls, or when it reaches the step limit
+        # (an env left un-reset with auto_reset=False reports no second end).
+        terminated = ~s["target_alive"].any(0) & alive_before.any(0)
+        running = s["target_alive"].any(0).to(torch.float32).expand(c.n_uavs, -1)
         f32 = torch.float32
         terms = {
             "progress": c.progress_weight * closed,
@@ -172,10 +178,10 @@ class StepKernel:
         reward = c.local_reward_weight * local + c.global_reward_weight * local.mean(
             0, keepdim=True
         )
-        truncated = (s["t"] >= c.max_steps) & ~terminated
+        truncated = (s["t"] == c.max_steps) & ~terminated
 
         s["ep_reward"] = s["ep_reward"] + local.sum(0)
-        s["ep_path_length"] = s["ep_path_length"] + s["uav_speed"]
+        s["ep_path_length"] = s["ep_path_length"] + flown
         s["ep_tec"] = s["ep_tec"] + new_contact[:, :K].sum((0, 1))
         # A UAV pair appears twice (i sees j, j sees i): halve to count pairs.
         s["ep_uav_conflicts"] = s["ep_uav_conflicts"] + new_contact[:, K:].sum((0, 1)) * 0.5

@@ -95,3 +95,27 @@ def test_compiled_step_matches_eager_to_float_rounding() -> None:
     compiled = rollout(5, steps=30, max_steps=12, compile=True)
     for x, y in zip(eager, compiled, strict=True):
         torch.testing.assert_close(x, y, atol=1e-4, rtol=1e-4)
+
+
+def test_an_unreset_environment_reports_its_end_once() -> None:
+    env = make("3a2o", n_envs=1, seed=0, max_steps=3, auto_reset=False)
+    ends = []
+    for _ in range(6):
+        out = env.step(torch.zeros(1, 3, 2))
+        ends.append(bool(out.done[0]))
+    assert ends == [False, False, True, False, False, False]
+
+
+def test_path_length_is_the_distance_flown_not_commanded() -> None:
+    env = make(
+        "3a2o", n_envs=1, seed=0, max_steps=5, auto_reset=False, n_uavs=1, n_targets=1, n_threats=0
+    )
+    env.place(
+        uav_pos=torch.tensor([[[0.95, 0.0]]]),
+        uav_heading=torch.zeros(1, 1),
+        target_pos=torch.tensor([[[-0.5, 0.5]]]),
+    )
+    for _ in range(5):
+        out = env.step(torch.tensor([[[1.0, 0.0]]]))  # full speed into the wall
+    assert out.episode is not None
+    assert out.episode["path_length"][0].item() == pytest.approx(0.0, abs=1e-6)

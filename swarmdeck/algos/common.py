@@ -1,0 +1,120 @@
+"""What MADDPG and CMD-MADDPG share: batched networks, replay, soft updates, noise.
+
+Every network here holds one set of weights per agent, stacked on a leading agent axis, so a
+forward pass for all agents is one batched matmul (``torch.baddbmm``), not a Python loop over
+small modules. Shapes: A = agents, b = batch.
+"""
+
+import math
+from itertools import pairwise
+
+import torch
+from torch import Tensor, nn
+
+
+class BatchedLinear(nn.Module):
+    """``A`` independent linear layers: (A, b, in) -> (A, b, out)."""
+
+    def __init__(self, n_agents: int, in_features: int, out_features: int) -> None:
+        super().__init__()
+        bound = 1.0 / math.sqrt(in_features)  # nn.Linear's default initialisation
+        self.weight = nn.Parameter(torch.empty(n_agents, in_features, out_features))
+        self.bias = nn.Parameter(torch.empty(n_agents, 1, out_features))
+        nn.init.uniform_(self.weight, -bound, bound)
+        nn.init.uniform_(self.bias, -bound, bound)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+    def agent(self, i: int, x: Tensor) -> Tensor:
+        """Agent ``i``'s layer alone: (b, in) -> (b, out)."""
+        return torch.addmm(self.bias[i], x, self.weight[i])
+
+
+class BatchedMLP(nn.Module):
+    """``A`` independent MLPs with ReLU hidden layers: (A, b, in) -> (A, b, out)."""
+
+    def __init__(self, n_agents: int, sizes: list[int]) -> None:
+        super().__init__()
+        self.layers = nn.ModuleList(BatchedLinear(n_agents, a, b) for a, b in pairwise(sizes))
+
+    def forward(self, x: Tensor) -> Tensor:
+        *hidden, last = self.layers
+        for layer in hidden:
+            x = torch.relu(layer(x))
+        out: Tensor = last(x)
+        return out
+
+
+def clip_grad_per_agent(module: nn.Module, max_norm: float) -> None:
+    """Clip each agent's gradient norm (over all its parameters) to ``max_norm``."""
+    grads = [p.grad for p in module.parameters() if p.grad is not None]
+    if not grads:
+        return
+    squared = torch.stack([g.reshape(g.shape[0], -1).square().sum(1) for g in grads]).sum(0)
+    scale = (max_norm / (squared.sqrt() + 1e-6)).clamp(max=1.0)
+    for g in grads:
+        g.mul_(scale.reshape(-1, *([1] * (g.dim() - 1))))
+
+
+@torch.no_grad()
+def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """target <- (1 - tau) target + tau source, for every parameter at once."""
+    torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
+
+
+def exploration_std(start: float, end: float, decay_fraction: float, progress: float) -> float:
+    """Linear schedule of the Gaussian exploration noise over the training's progress [0, 1]."""
+    if decay_fraction <= 0:
+        return end
+    return start + (end - start) * min(progress / decay_fraction, 1.0)
+
+
+class ReplayBuffer:
+    """A ring of preallocated tensors; ``add`` writes a batch of transitions, ``sample`` reads.
+
+    ``specs`` maps each field to the shape of one transition's value (e.g. obs: (N, D)).
+    """
+
+    def __init__(
+        self, capacity: int, specs: dict[str, tuple[int, ...]], device: torch.device
+    ) -> None:
+        self.capacity = capacity
+        self.device = device
+        self.data = {
+            name: torch.zeros((capacity, *shape), device=device) for name, shape in specs.items()
+        }
+        self.cursor = 0
+        self.size = 0
+
+    def add(self, batch: dict[str, Tensor]) -> None:
+        """Append ``batch[name]`` (n, *shape) for every field, overwriting the oldest."""
+        n = next(iter(batch.values())).shape[0]
+        index = (self.cursor + torch.arange(n, device=self.device)) % self.capacity
+        for name, store in self.data.items():
+            store[index] = batch[name].to(store.dtype)
+        self.cursor = (self.cursor + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, batch_size: int, generator: torch.Generator) -> dict[str, Tensor]:
+        """``batch_size`` transitions drawn uniformly with replacement."""
+        index = torch.randint(0, self.size, (batch_size,), generator=generator, device=self.device)
+        return {name: store[index] for name, store in self.data.items()}
+
+    def state_dict(self) -> dict[str, object]:
+        """The stored transitions, for checkpoints that resume exactly."""
+        used = slice(0, self.size)
+        return {
+            "cursor": self.cursor,
+            "size": self.size,
+            "data": {name: store[used].clone() for name, store in self.data.items()},
+        }
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        """Restore what ``state_dict`` saved."""
+        self.cursor = int(state["cursor"])  # type: ignore[call-overload]
+        self.size = int(state["size"])  # type: ignore[call-overload]
+        data = state["data"]
+        assert isinstance(data, dict)
+        for name, values in data.items():
+            self.data[name][: self.size] = values

@@ -1,0 +1,276 @@
+"""MADDPG (Lowe et al. 2017; the paper's §3.2): decentralised actors, centralised critics.
+
+Each UAV's actor maps its own observation to its action; each UAV's critic scores the joint
+observation and the joint action (eqs. 10-11). All agents' actors, and all critics, are one
+batched network each (see swarmdeck.algos.common). Shapes: B envs, N UAVs, D obs, b batch.
+CMD-MADDPG (cmd_maddpg.py) extends this class in three marked places: the actor, the critic's
+extra input, and what the replay stores.
+"""
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from swarmdeck.algos.common import (
+    BatchedMLP,
+    ReplayBuffer,
+    clip_grad_per_agent,
+    soft_update,
+)
+from swarmdeck.config import spec, validate_fields
+from swarmdeck.env.config import EnvConfig
+from swarmdeck.env.core import StepOutput
+from swarmdeck.env.dynamics import obs_dim
+
+
+@dataclass(frozen=True)
+class MaddpgConfig:
+    """Hyper-parameters of MADDPG; the defaults are the paper's Table 1 where it gives them."""
+
+    episodes: int = spec(
+        20_000, "Training episodes, summed over the parallel envs (Table 1).", lo=1, hi=10_000_000
+    )
+    actor_lr: float = spec(0.01, "Actor learning rate, Adam (Table 1: 0.01).", lo=1e-6, hi=1.0)
+    critic_lr: float = spec(0.01, "Critic learning rate, Adam (Table 1: 0.01).", lo=1e-6, hi=1.0)
+    gamma: float = spec(0.95, "Discount factor (Table 1: 0.95).", lo=0.0, hi=1.0)
+    batch_size: int = spec(
+        1024, "Transitions per gradient update (Table 1: 1024).", lo=1, hi=65_536
+    )
+    tau: float = spec(0.01, "Soft-update rate of the target networks.", lo=1e-5, hi=1.0)
+    hidden: int = spec(
+        64, "Width of the two hidden layers of every actor and critic.", lo=4, hi=1024
+    )
+    buffer_size: int = spec(
+        1_000_000, "Replay capacity in transitions (one per env step).", lo=1_000, hi=20_000_000
+    )
+    n_envs: int = spec(
+        64, "Environments stepped in parallel to collect experience.", lo=1, hi=65_536
+    )
+    updates_per_iteration: int = spec(
+        1,
+        "Gradient updates after each parallel env step (update-to-data ratio = this / n_envs).",
+        lo=1,
+        hi=1_000,
+    )
+    warmup_transitions: int = spec(
+        10_000, "Transitions collected before the first update.", lo=0, hi=10_000_000
+    )
+    noise_start: float = spec(
+        0.3, "Std of the Gaussian exploration noise at the start.", lo=0.0, hi=2.0
+    )
+    noise_end: float = spec(0.05, "Std of the exploration noise after the decay.", lo=0.0, hi=2.0)
+    noise_decay: float = spec(
+        0.5, "Fraction of the episodes over which the noise decays linearly.", lo=0.0, hi=1.0
+    )
+    grad_clip: float = spec(0.5, "Max gradient norm per agent and network.", lo=1e-3, hi=1e3)
+    action_reg: float = spec(
+        1e-3, "Penalty on the actor's squared pre-tanh outputs.", lo=0.0, hi=1.0
+    )
+    reward_mode: str = spec(
+        "global",
+        "Reward each UAV learns from: 'global' (the team's mean reward, every UAV "
+        "alike) or 'global+local' (plus its own partial local terms, §3.4).",
+        choices=("global", "global+local"),
+    )
+    checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
+    device: str = spec(
+        "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
+    )
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+
+    def env_overrides(self) -> dict[str, Any]:
+        """The environment fields this algorithm sets (its reward mode)."""
+        local = 1.0 if self.reward_mode == "global+local" else 0.0
+        return {"local_reward_weight": local, "global_reward_weight": 1.0}
+
+
+class MADDPG:
+    """The learner: acts in batched envs, stores transitions, updates all agents at once."""
+
+    config: MaddpgConfig
+
+    def __init__(self, config: MaddpgConfig, env_config: EnvConfig, seed: int = 0) -> None:
+        self.config = config
+        self.env_config = env_config
+        self.device = torch.device(config.device)
+        self.n_agents = env_config.n_uavs
+        self.obs_dim = obs_dim(env_config)
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+        torch.manual_seed(seed)  # network initialisation
+        N, D, H = self.n_agents, self.obs_dim, config.hidden
+        self.actor = self.build_actor().to(self.device)
+        critic_in = N * D + N * 2 + self.critic_extra_dim()
+        self.critic = BatchedMLP(N, [critic_in, H, H, 1]).to(self.device)
+        self.target_actor = copy.deepcopy(self.actor)
+        self.target_critic = copy.deepcopy(self.critic)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
+        self.buffer = ReplayBuffer(config.buffer_size, self.replay_specs(), self.device)
+        self.updates = 0
+
+    # ----------------------------------------------------------- ALGO LOGIC: the actor
+    def build_actor(self) -> nn.Module:
+        """One MLP per UAV: own observation -> pre-tanh action."""
+        H = self.config.hidden
+        return BatchedMLP(self.n_agents, [self.obs_dim, H, H, 2])
+
+    def actor_logits(self, actor: nn.Module, batch: dict[str, Tensor], nxt: bool) -> Tensor:
+        """(N, b, 2) pre-tanh actions of every agent for the stored obs at t (or t+1)."""
+        obs = batch["next_obs" if nxt else "obs"]
+        out: Tensor = actor(obs.transpose(0, 1))
+        return out
+
+    # ------------------------------------------------- ALGO LOGIC: the critic's input
+    def critic_extra_dim(self) -> int:
+        """Size of what the critic sees besides the joint observation and action."""
+        return 0
+
+    def critic_extra(self, batch: dict[str, Tensor], nxt: bool) -> Tensor | None:
+        """(b, extra) extra critic input at t (or t+1), or None."""
+        return None
+
+    # ------------------------------------------------------ ALGO LOGIC: what is stored
+    def replay_specs(self) -> dict[str, tuple[int, ...]]:
+        """The shape of one transition's value for every replay field."""
+        N, D = self.n_agents, self.obs_dim
+        return {
+            "obs": (N, D),
+            "action": (N, 2),
+            "reward": (N,),
+            "next_obs": (N, D),
+            "terminated": (),
+        }
+
+    # ----------------------------------------------------------------------- acting
+    def begin(self, n_envs: int) -> None:
+        """Prepare the per-environment acting state of ``n_envs`` environments."""
+
+    def acting_state(self) -> dict[str, Tensor]:
+        """The per-environment acting state (none for MADDPG), for checkpoints."""
+        return {}
+
+    def load_acting_state(self, state: dict[str, Tensor]) -> None:
+        """Restore what ``acting_state`` returned."""
+
+    @torch.no_grad()
+    def act(self, obs: Tensor, noise_std: float = 0.0) -> Tensor:
+        """(B, N, 2) actions for observations (B, N, D); Gaussian noise when exploring."""
+        logits: Tensor = self.actor(obs.transpose(0, 1))
+        return self._explore(torch.tanh(logits).transpose(0, 1), noise_std)
+
+    def _explore(self, actions: Tensor, noise_std: float) -> Tensor:
+        if noise_std > 0:
+            noise = torch.randn(actions.shape, generator=self.generator, device=self.device)
+            actions = (actions + noise_std * noise).clamp(-1.0, 1.0)
+        return actions
+
+    def store(self, obs: Tensor, actions: Tensor, out: StepOutput) -> None:
+        """Add the batch of transitions that ``out`` ended to the replay."""
+        self.buffer.add(self.transition(obs, actions, out))
+
+    def transition(self, obs: Tensor, actions: Tensor, out: StepOutput) -> dict[str, Tensor]:
+        """One step's transitions as replay fields, each (B, ...)."""
+        return {
+            "obs": obs,
+            "action": actions,
+            "reward": out.reward,
+            "next_obs": out.next_obs,
+            "terminated": out.terminated.to(torch.float32),
+        }
+
+    # --------------------------------------------------------------------- learning
+    def update(self) -> dict[str, float]:
+        """One gradient step of every critic (eq. 11) and every actor (eq. 10)."""
+        c = self.config
+        N = self.n_agents
+        batch = self.buffer.sample(c.batch_size, self.generator)
+        b = c.batch_size
+        obs_joint = batch["obs"].reshape(b, -1)
+        next_joint = batch["next_obs"].reshape(b, -1)
+
+        with torch.no_grad():
+            next_actions = torch.tanh(self.actor_logits(self.target_actor, batch, nxt=True))
+            next_in = self._critic_input(
+                next_joint,
+                next_actions.transpose(0, 1).reshape(b, -1),
+                self.critic_extra(batch, nxt=True),
+            )
+            next_q = self.target_critic(next_in.expand(N, -1, -1))[..., 0]  # (N, b)
+            alive = 1.0 - batch["terminated"]
+            y = batch["reward"].T + c.gamma * alive * next_q
+
+        extra = self.critic_extra(batch, nxt=False)
+        taken = batch["action"].reshape(b, -1)
+        q = self.critic(self._critic_input(obs_joint, taken, extra).expand(N, -1, -1))[..., 0]
+        critic_loss = (q - y).square().mean(1).sum()
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        clip_grad_per_agent(self.critic, c.grad_clip)
+        self.critic_opt.step()
+
+        # Each agent's critic sees its own fresh action and the others' stored actions.
+        logits = self.actor_logits(self.actor, batch, nxt=False)  # (N, b, 2)
+        fresh = torch.tanh(logits)
+        own = torch.eye(N, dtype=torch.bool, device=self.device)[:, None, :, None]
+        joint = torch.where(own, fresh.transpose(0, 1)[None], batch["action"][None])
+        actor_in = self._critic_input(
+            obs_joint.expand(N, -1, -1),
+            joint.reshape(N, b, -1),
+            None if extra is None else extra.expand(N, -1, -1),
+        )
+        actor_q = self.critic(actor_in)[..., 0]
+        actor_loss = -actor_q.mean(1).sum() + c.action_reg * logits.square().mean((1, 2)).sum()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        clip_grad_per_agent(self.actor, c.grad_clip)
+        self.actor_opt.step()
+        self.critic_opt.zero_grad(set_to_none=True)  # drop what the actor loss left there
+
+        soft_update(self.target_actor, self.actor, c.tau)
+        soft_update(self.target_critic, self.critic, c.tau)
+        self.updates += 1
+        return {
+            "critic_loss": critic_loss.item() / N,
+            "actor_loss": actor_loss.item() / N,
+            "q_mean": q.detach().mean().item(),
+        }
+
+    @staticmethod
+    def _critic_input(obs: Tensor, actions: Tensor, extra: Tensor | None) -> Tensor:
+        parts = [obs, actions] if extra is None else [obs, actions, extra]
+        return torch.cat(parts, -1)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self, with_replay: bool = True) -> dict[str, Any]:
+        """Everything needed to act (and, with the replay, to resume training exactly)."""
+        state: dict[str, Any] = {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "target_actor": self.target_actor.state_dict(),
+            "target_critic": self.target_critic.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "generator": self.generator.get_state(),
+            "updates": self.updates,
+        }
+        if with_replay:
+            state["replay"] = self.buffer.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what ``state_dict`` saved."""
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.target_actor.load_state_dict(state["target_actor"])
+        self.target_critic.load_state_dict(state["target_critic"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.generator.set_state(state["generator"])
+        self.updates = int(state["updates"])
+        if "replay" in state:
+            self.buffer.load_state_dict(state["replay"])

@@ -1,0 +1,79 @@
+"""The ``swarmdeck`` command line: train and evaluate without any server."""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from swarmdeck.config import field_types, parse_assignment
+from swarmdeck.env.config import SCENARIOS, EnvConfig
+
+
+def _overrides(pairs: list[str], algo: str) -> dict[str, Any]:
+    from swarmdeck.algos import CONFIGS
+
+    types = {**field_types(EnvConfig)}
+    if algo in CONFIGS:
+        types.update(field_types(CONFIGS[algo]))
+    return dict(parse_assignment(pair, types) for pair in pairs)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from swarmdeck.train import FileReporter, TrainSpec, train
+
+    overrides = _overrides(args.set, args.algo)
+    if args.episodes is not None:
+        overrides["episodes"] = args.episodes
+    spec = TrainSpec(
+        algo=args.algo,
+        scenario=args.scenario,
+        seed=args.seed,
+        overrides=overrides,
+        out=Path(args.out),
+    )
+    from swarmdeck.algos import learner_config
+    from swarmdeck.env.config import scenario_config
+
+    config, env_overrides = learner_config(spec.algo, spec.overrides)
+    scenario_config(spec.scenario, **{**env_overrides, **config.env_overrides()})  # validate
+    reporter = FileReporter(spec.out, config.episodes, quiet=args.quiet)
+    try:
+        summary = train(spec, reporter, resume=args.resume)
+    finally:
+        reporter.close()
+    print(json.dumps(summary))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``swarmdeck`` command."""
+    parser = argparse.ArgumentParser(prog="swarmdeck", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    train = sub.add_parser("train", help="train MADDPG or CMD-MADDPG on a scenario")
+    train.add_argument("--algo", required=True, choices=["maddpg", "cmd-maddpg"])
+    train.add_argument("--scenario", default="3a2o", choices=sorted(SCENARIOS))
+    train.add_argument("--episodes", type=int)
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--out", required=True)
+    train.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override any algorithm or environment field",
+    )
+    train.add_argument("--resume", action="store_true", help="continue from --out's checkpoint")
+    train.add_argument("--quiet", action="store_true")
+    train.set_defaults(func=cmd_train)
+    args = parser.parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except ValueError as err:
+        print(f"swarmdeck: error: {err}", file=sys.stderr)
+        return 2
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,224 @@
+"""The training loop: batched envs, a learner, and a reporter that hears about progress.
+
+``train(TrainSpec, reporter)`` runs one training run to its episode budget, calling the
+reporter with every finished episode's metrics, a trajectory of one environment now and then,
+and every checkpoint. The command line's reporter writes files; the server's worker sends the
+same calls to the backend. Nothing here knows about the server.
+"""
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import torch
+
+from swarmdeck.algos import LEARNERS, learner_config
+from swarmdeck.algos.common import exploration_std
+from swarmdeck.algos.maddpg import MADDPG
+from swarmdeck.env import make
+from swarmdeck.env.core import UAVSwarmEnv
+
+CHECKPOINT = "checkpoint.pt"
+
+
+class Reporter(Protocol):
+    """What a training run tells the outside world."""
+
+    def episode(self, index: int, metrics: dict[str, float]) -> None:
+        """One finished episode (index from 0) with its env metrics and training figures."""
+
+    def trajectory(self, episode: int, frames: list[dict[str, Any]]) -> None:
+        """The frames (env snapshots) of one whole episode of environment 0."""
+
+    def checkpoint(self, episode: int, path: Path) -> None:
+        """A checkpoint was written after ``episode`` episodes."""
+
+    def should_stop(self) -> bool:
+        """True when the run has been cancelled."""
+
+
+@dataclass
+class TrainSpec:
+    """One run: algorithm + scenario + overrides + seed, and where its files go."""
+
+    algo: str
+    scenario: str = "3a2o"
+    seed: int = 0
+    overrides: dict[str, Any] = field(default_factory=dict)
+    out: Path = Path("runs/latest")
+    trajectory_every: int = 100
+
+
+class FileReporter:
+    """Writes metrics.jsonl, trajectories.jsonl and prints a one-line progress bar."""
+
+    def __init__(self, out: Path, total_episodes: int, quiet: bool = False) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        self.metrics = (out / "metrics.jsonl").open("a")
+        self.trajectories = (out / "trajectories.jsonl").open("a")
+        self.total = total_episodes
+        self.quiet = quiet
+        self.start = time.perf_counter()
+        self.recent: list[dict[str, float]] = []
+
+    def episode(self, index: int, metrics: dict[str, float]) -> None:
+        self.metrics.write(json.dumps({"episode": index, **metrics}) + "\n")
+        self.recent = [*self.recent[-99:], metrics]
+        if not self.quiet and (index + 1) % 100 == 0:
+            mean = {k: sum(m[k] for m in self.recent) / len(self.recent) for k in self.recent[0]}
+            print(
+                f"\repisode {index + 1}/{self.total}  reward {mean['reward']:8.2f}  "
+                f"TEC {mean['tec']:.3f}  capture {mean['capture_rate']:.2f}  "
+                f"{mean['transitions_per_s']:8.0f} transitions/s",
+                end="",
+                flush=True,
+            )
+
+    def trajectory(self, episode: int, frames: list[dict[str, Any]]) -> None:
+        self.trajectories.write(json.dumps({"episode": episode, "frames": frames}) + "\n")
+
+    def checkpoint(self, episode: int, path: Path) -> None:
+        self.metrics.flush()
+        self.trajectories.flush()
+
+    def should_stop(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        if not self.quiet:
+            print()
+        self.metrics.close()
+        self.trajectories.close()
+
+
+def build(spec: TrainSpec) -> tuple[MADDPG, UAVSwarmEnv]:
+    """The learner and the batched env of a run, from its spec (bad fields raise ValueError)."""
+    config, env_overrides = learner_config(spec.algo, spec.overrides)
+    env = make(
+        spec.scenario,
+        n_envs=config.n_envs,
+        device=config.device,
+        seed=spec.seed,
+        **{**env_overrides, **config.env_overrides()},
+    )
+    learner = LEARNERS[spec.algo](config, env.config, seed=spec.seed)
+    return learner, env
+
+
+def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str, Any]:
+    """Train to the episode budget (or until the reporter says stop); returns a summary."""
+    learner, env = build(spec)
+    c = learner.config
+    spec.out.mkdir(parents=True, exist_ok=True)
+    (spec.out / "config.json").write_text(
+        json.dumps(
+            {
+                "algo": spec.algo,
+                "scenario": spec.scenario,
+                "seed": spec.seed,
+                "algo_config": asdict(c),
+                "env_config": asdict(env.config),
+            },
+            indent=2,
+        )
+    )
+    episodes, transitions, elapsed = 0, 0, 0.0
+    learner.begin(env.n_envs)
+    if resume and (spec.out / CHECKPOINT).exists():
+        episodes, transitions, elapsed = load_checkpoint(spec.out / CHECKPOINT, learner, env)
+    next_checkpoint = (episodes // c.checkpoint_every + 1) * c.checkpoint_every
+    recording: list[dict[str, Any]] | None = None
+    started = time.perf_counter() - elapsed
+    obs = env.obs
+    losses: dict[str, float] = {}
+    # ALGO LOGIC (loop): act, step, store, update; report every finished episode.
+    while episodes < c.episodes and not reporter.should_stop():
+        std = exploration_std(c.noise_start, c.noise_end, c.noise_decay, episodes / c.episodes)
+        actions = learner.act(obs, std)
+        out = env.step(actions)
+        learner.store(obs, actions, out)
+        transitions += env.n_envs
+        if transitions >= c.warmup_transitions and learner.buffer.size >= c.batch_size:
+            for _ in range(c.updates_per_iteration):
+                losses = learner.update()
+        if recording is not None and not bool(out.done[0]):
+            recording.append(env.snapshot(0))
+        if out.episode is not None:
+            wall = time.perf_counter() - started
+            done = out.done.nonzero().squeeze(1).tolist()
+            values = {name: value.tolist() for name, value in out.episode.items()}
+            for i in done:
+                if episodes >= c.episodes:
+                    break
+                metrics = {name: values[name][i] for name in values}
+                metrics.update(losses)
+                metrics.update(
+                    {
+                        "env_steps": transitions,
+                        "wall_s": wall,
+                        "noise_std": std,
+                        "transitions_per_s": transitions / max(wall, 1e-9),
+                    }
+                )
+                reporter.episode(episodes, metrics)
+                if i == 0 and recording is not None:
+                    reporter.trajectory(episodes, recording)
+                    recording = None
+                elif i == 0 and episodes % spec.trajectory_every < env.n_envs:
+                    recording = [env.snapshot(0)]
+                episodes += 1
+            if episodes >= next_checkpoint or episodes >= c.episodes:
+                path = save_checkpoint(
+                    spec.out / CHECKPOINT,
+                    learner,
+                    env,
+                    episodes,
+                    transitions,
+                    time.perf_counter() - started,
+                )
+                reporter.checkpoint(episodes, path)
+                next_checkpoint += c.checkpoint_every
+        obs = out.obs
+    wall = time.perf_counter() - started
+    return {
+        "episodes": episodes,
+        "transitions": transitions,
+        "wall_s": wall,
+        "updates": learner.updates,
+        "transitions_per_s": transitions / max(wall, 1e-9),
+    }
+
+
+def save_checkpoint(
+    path: Path, learner: MADDPG, env: UAVSwarmEnv, episodes: int, transitions: int, elapsed: float
+) -> Path:
+    """Learner, replay, env state and counters: enough to resume exactly."""
+    tmp = path.with_suffix(".tmp")
+    torch.save(
+        {
+            "learner": learner.state_dict(with_replay=True),
+            "acting": learner.acting_state(),
+            "env_state": {k: v.clone() for k, v in env.state.items()},
+            "env_generator": env.generator.get_state(),
+            "env_obs": env.obs.clone(),
+            "episodes": episodes,
+            "transitions": transitions,
+            "elapsed": elapsed,
+        },
+        tmp,
+    )
+    tmp.replace(path)
+    return path
+
+
+def load_checkpoint(path: Path, learner: MADDPG, env: UAVSwarmEnv) -> tuple[int, int, float]:
+    """Restore a checkpoint written by ``save_checkpoint`` (tensors only: weights_only)."""
+    state = torch.load(path, map_location=learner.device, weights_only=True)
+    learner.load_state_dict(state["learner"])
+    learner.load_acting_state(state["acting"])
+    env.state = dict(state["env_state"])
+    env.generator.set_state(state["env_generator"])
+    env._obs = state["env_obs"]
+    return int(state["episodes"]), int(state["transitions"]), float(state["elapsed"])

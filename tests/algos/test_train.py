@@ -1,0 +1,170 @@
+"""The trainer and the command line: smoke runs, checkpoints, resume, bad arguments."""
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+import torch
+
+from swarmdeck.algos import LEARNERS
+from swarmdeck.cli import main
+from swarmdeck.train import TrainSpec, train
+
+TINY = [
+    "--set",
+    "n_envs=8",
+    "--set",
+    "max_steps=20",
+    "--set",
+    "warmup_transitions=64",
+    "--set",
+    "batch_size=32",
+    "--set",
+    "buffer_size=2000",
+    "--set",
+    "hidden=16",
+    "--set",
+    "checkpoint_every=8",
+]
+
+
+class Recorder:
+    def __init__(self, first_index: int = 0, stop_after: int | None = None) -> None:
+        self.first_index = first_index
+        self.stop_after = stop_after
+        self.episodes: list[dict[str, float]] = []
+        self.trajectories: list[tuple[int, list[dict[str, Any]]]] = []
+        self.checkpoints: list[int] = []
+
+    def episode(self, index: int, metrics: dict[str, float]) -> None:
+        assert index == self.first_index + len(self.episodes)
+        self.episodes.append(metrics)
+
+    def trajectory(self, episode: int, frames: list[dict[str, Any]]) -> None:
+        self.trajectories.append((episode, frames))
+
+    def checkpoint(self, episode: int, path: Path) -> None:
+        self.checkpoints.append(episode)
+
+    def should_stop(self) -> bool:
+        return self.stop_after is not None and len(self.episodes) >= self.stop_after
+
+
+def tiny(algo: str, out: Path, episodes: int = 24, **extra: Any) -> TrainSpec:
+    overrides = {
+        "n_envs": 8,
+        "max_steps": 20,
+        "warmup_transitions": 64,
+        "batch_size": 32,
+        "buffer_size": 2000,
+        "hidden": 16,
+        "checkpoint_every": 8,
+        "episodes": episodes,
+        **extra,
+    }
+    return TrainSpec(
+        algo=algo, scenario="3a2o", seed=3, overrides=overrides, out=out, trajectory_every=8
+    )
+
+
+@pytest.mark.parametrize("algo", sorted(LEARNERS))
+def test_smoke_run_through_the_command_line(
+    algo: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main(
+        [
+            "train",
+            "--algo",
+            algo,
+            "--episodes",
+            "16",
+            "--seed",
+            "1",
+            "--out",
+            str(tmp_path),
+            "--quiet",
+            *TINY,
+        ]
+    )
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["episodes"] == 16
+    assert summary["updates"] > 0
+    lines = (tmp_path / "metrics.jsonl").read_text().splitlines()
+    assert len(lines) == 16
+    first = json.loads(lines[0])
+    assert {"reward", "tec", "capture_rate", "efficiency", "env_steps"} <= set(first)
+    assert "critic_loss" in json.loads(lines[-1])  # updates had started by the end
+    assert all(math.isfinite(json.loads(line)["reward"]) for line in lines)
+    assert (tmp_path / "checkpoint.pt").exists()
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["algo_config"]["n_envs"] == 8
+    assert config["env_config"]["max_steps"] == 20
+
+
+@pytest.mark.parametrize("algo", sorted(LEARNERS))
+def test_resumed_run_equals_an_uninterrupted_one(algo: str, tmp_path: Path) -> None:
+    whole = Recorder()
+    train(tiny(algo, tmp_path / "whole", episodes=32), whole)
+    first = Recorder(stop_after=16)  # interrupted after 16 episodes (a checkpoint is at 16)
+    train(tiny(algo, tmp_path / "split", episodes=32), first)
+    assert len(first.episodes) == 16
+    rest = Recorder(first_index=16)
+    train(tiny(algo, tmp_path / "split", episodes=32), rest, resume=True)
+    split = first.episodes + rest.episodes
+    keys = ["reward", "tec", "capture_rate", "efficiency", "path_length", "critic_loss"]
+    assert len(split) == len(whole.episodes) == 32
+    for a, b in zip(whole.episodes, split, strict=True):
+        assert [a.get(k) for k in keys] == pytest.approx([b.get(k) for k in keys], rel=1e-5)
+
+
+def test_checkpoint_round_trip_restores_the_policy(tmp_path: Path) -> None:
+    from swarmdeck.train import build, load_checkpoint
+
+    train(tiny("maddpg", tmp_path, episodes=8), Recorder())
+    learner, env = build(tiny("maddpg", tmp_path, episodes=8))
+    obs = env.obs.clone()
+    before = learner.act(obs)
+    load_checkpoint(tmp_path / "checkpoint.pt", learner, env)
+    after = learner.act(obs)
+    assert not torch.equal(before, after)  # the trained weights were loaded
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    assert state["episodes"] == 8
+
+
+def test_trajectories_are_reported(tmp_path: Path) -> None:
+    recorder = Recorder()
+    train(tiny("maddpg", tmp_path, episodes=24), recorder)
+    assert recorder.trajectories
+    _, frames = recorder.trajectories[0]
+    assert frames[0]["t"] == 0
+    assert [f["t"] for f in frames] == list(range(len(frames)))
+    assert len(frames[0]["uav_pos"]) == 3
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["train", "--algo", "ddpg", "--out", "x"], "invalid choice: 'ddpg'"),
+        (["train", "--algo", "maddpg", "--out", "x", "--set", "n_drones=3"], "n_drones"),
+        (["train", "--algo", "maddpg", "--out", "x", "--set", "gamma=2"], "gamma"),
+        (["train", "--algo", "maddpg", "--out", "x", "--set", "n_uavs=0"], "n_uavs"),
+        (["train", "--algo", "maddpg", "--out", "x", "--set", "lr"], "field=value"),
+        (["train", "--algo", "maddpg", "--out", "x", "--episodes", "0"], "episodes"),
+        (["train", "--algo", "maddpg", "--out", "x", "--scenario", "9a9o"], "9a9o"),
+    ],
+)
+def test_bad_arguments_exit_non_zero_naming_the_problem(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    argv = [str(out) if arg == "x" else arg for arg in argv]
+    try:
+        code = main(argv)
+    except SystemExit as exit_:
+        code = int(exit_.code or 0)
+    assert code != 0
+    assert message in capsys.readouterr().err
+    assert not out.exists()  # nothing was started
