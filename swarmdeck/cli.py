@@ -46,6 +46,39 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_eval(args: argparse.Namespace) -> int:
+    from swarmdeck.algos.classical import ClassicalConfig
+    from swarmdeck.evaluate import evaluate
+
+    types = {**field_types(EnvConfig), **field_types(ClassicalConfig)}
+    overrides = dict(parse_assignment(pair, types) for pair in args.set)
+    if args.episodes < 1:
+        raise ValueError(f"episodes: expected integer >= 1, got {args.episodes}")
+    checkpoint = Path(args.checkpoint) if args.checkpoint else None
+    report = evaluate(
+        args.episodes,
+        checkpoint=checkpoint,
+        algo=args.algo,
+        scenario=args.scenario,
+        seed=args.seed,
+        overrides=overrides,
+    )
+    if args.json:
+        print(json.dumps(report))
+    else:
+        for metric in (
+            "capture_rate",
+            "tec",
+            "uav_conflicts",
+            "efficiency",
+            "reward",
+            "decision_ms",
+        ):
+            figure = report[metric]
+            print(f"{metric:>14}: {figure['mean']:.4f} ± {figure['ci95']:.4f}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``swarmdeck`` command."""
     parser = argparse.ArgumentParser(prog="swarmdeck", description=__doc__)
@@ -66,6 +99,22 @@ def main(argv: list[str] | None = None) -> int:
     train.add_argument("--resume", action="store_true", help="continue from --out's checkpoint")
     train.add_argument("--quiet", action="store_true")
     train.set_defaults(func=cmd_train)
+    ev = sub.add_parser("eval", help="evaluate a checkpoint or the classical planner")
+    source = ev.add_mutually_exclusive_group(required=True)
+    source.add_argument("--checkpoint", help="a run folder written by swarmdeck train")
+    source.add_argument("--algo", choices=["classical"])
+    ev.add_argument("--scenario", choices=sorted(SCENARIOS))
+    ev.add_argument("--episodes", type=int, default=100)
+    ev.add_argument("--seed", type=int, default=12345)
+    ev.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override an environment field (or a classical planner field)",
+    )
+    ev.add_argument("--json", action="store_true", help="print one JSON object")
+    ev.set_defaults(func=cmd_eval)
     args = parser.parse_args(argv)
     try:
         code: int = args.func(args)

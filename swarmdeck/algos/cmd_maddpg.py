@@ -258,12 +258,21 @@ class CMDMADDPG(MADDPG):
                 "next_delta": self.estimator.features(next_delta),
             }
         )
+        self._start_new_episodes(out)
+        return batch
+
+    @torch.no_grad()
+    def after_step(self, out: StepOutput) -> None:
+        self.estimator.update(out.next_obs)
+        self._start_new_episodes(out)
+
+    def _start_new_episodes(self, out: StepOutput) -> None:
+        """A new episode starts with an empty memory and a uniform δ."""
         done = out.done
-        if bool(done.any()):  # a new episode starts with an empty memory and uniform δ
+        if bool(done.any()):
             self.memory = torch.where(done[:, None], torch.zeros_like(self.memory), self.memory)
             self.estimator.reset(out.obs, done)
         self._delta_now = self.estimator.delta
-        return batch
 
     def acting_state(self) -> dict[str, Tensor]:
         assert self._delta_now is not None

@@ -47,7 +47,11 @@ class MaddpgConfig:
         1_000_000, "Replay capacity in transitions (one per env step).", lo=1_000, hi=20_000_000
     )
     n_envs: int = spec(
-        64, "Environments stepped in parallel to collect experience.", lo=1, hi=65_536
+        128,
+        "Environments stepped in parallel to collect experience (128 x 1 update per step: an "
+        "update-to-data ratio near MPE's MADDPG, one update per 100 transitions).",
+        lo=1,
+        hi=65_536,
     )
     updates_per_iteration: int = spec(
         1,
@@ -169,8 +173,12 @@ class MADDPG:
             actions = (actions + noise_std * noise).clamp(-1.0, 1.0)
         return actions
 
+    def after_step(self, out: StepOutput) -> None:
+        """Keep the acting state current when acting without storing (evaluation)."""
+
     def store(self, obs: Tensor, actions: Tensor, out: StepOutput) -> None:
-        """Add the batch of transitions that ``out`` ended to the replay."""
+        """Add the batch of transitions that ``out`` ended to the replay (and keep the acting
+        state current, as ``after_step`` does)."""
         self.buffer.add(self.transition(obs, actions, out))
 
     def transition(self, obs: Tensor, actions: Tensor, out: StepOutput) -> dict[str, Tensor]:

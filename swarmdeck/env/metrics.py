@@ -59,14 +59,14 @@ def episode_metrics(state: dict[str, Tensor], config: EnvConfig) -> dict[str, Te
     ).clamp(max=1.0)
     return {
         "reward": state["ep_reward"].clone(),
-        "tec": state["ep_tec"].to(torch.float32),
+        "tec": state["ep_tec"].clone(),
         "uav_conflicts": state["ep_uav_conflicts"].clone(),
         "early_warnings": state["ep_early_warnings"].clone(),
-        "boundary_hits": state["ep_boundary_hits"].to(torch.float32),
+        "boundary_hits": state["ep_boundary_hits"].clone(),
         "captures": captures,
         "capture_rate": captures / c.n_targets,
         "capture_time": censored.to(torch.float32).mean(0),
         "path_length": state["ep_path_length"].mean(0),
         "efficiency": ratio.mean(0),
-        "episode_length": state["t"].to(torch.float32),
+        "episode_length": state["t"].to(torch.float32),  # int -> float: a copy
     }

@@ -119,3 +119,21 @@ def test_path_length_is_the_distance_flown_not_commanded() -> None:
         out = env.step(torch.tensor([[[1.0, 0.0]]]))  # full speed into the wall
     assert out.episode is not None
     assert out.episode["path_length"][0].item() == pytest.approx(0.0, abs=1e-6)
+
+
+def test_metrics_survive_the_auto_reset_that_follows_them() -> None:
+    env = make("3a2o", n_envs=1, seed=0, max_steps=2, n_uavs=1, n_targets=1, n_threats=1)
+    env.place(
+        uav_pos=torch.tensor([[[0.0, 0.0]]]),
+        target_pos=torch.tensor([[[0.8, 0.8]]]),
+        threat_pos=torch.tensor([[[0.05, 0.0]]]),
+    )
+    env.step(torch.tensor([[[-1.0, 0.0]]]))
+    out = env.step(torch.tensor([[[-1.0, 0.0]]]))
+    assert out.episode is not None
+    assert bool(out.done[0])
+    episode = {name: value[0].item() for name, value in out.episode.items()}
+    assert episode["tec"] == 1.0
+    assert episode["early_warnings"] == 1.0
+    assert episode["reward"] < -20
+    assert float(env.state["ep_tec"][0]) == 0.0  # the new episode starts at zero
