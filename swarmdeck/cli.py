@@ -115,6 +115,19 @@ def main(argv: list[str] | None = None) -> int:
     )
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.set_defaults(func=cmd_eval)
+    rep = sub.add_parser(
+        "reproduce", help="the paper's comparison -> docs/results.md", add_help=False
+    )
+    rep.set_defaults(func=None)
+    raw = sys.argv[1:] if argv is None else argv
+    if raw[:1] == ["reproduce"]:
+        from swarmdeck.reproduce import main as reproduce
+
+        try:
+            return reproduce(raw[1:])
+        except ValueError as err:
+            print(f"swarmdeck: error: {err}", file=sys.stderr)
+            return 2
     args = parser.parse_args(argv)
     try:
         code: int = args.func(args)

@@ -1,0 +1,140 @@
+"""Evaluation: a trained checkpoint or the classical planner on fresh episodes, with the
+deterministic policy, reported as means with 95 % intervals."""
+
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from swarmdeck.algos import LEARNERS, learner_config
+from swarmdeck.algos.classical import ClassicalConfig, ClassicalPlanner
+from swarmdeck.algos.maddpg import MADDPG
+from swarmdeck.config import with_overrides
+from swarmdeck.env import make
+from swarmdeck.env.config import SCENARIOS, EnvConfig
+from swarmdeck.env.core import UAVSwarmEnv
+from swarmdeck.train import CHECKPOINT
+
+#: The figures ``swarmdeck eval --json`` always reports.
+HEADLINE = ("capture_rate", "tec", "uav_conflicts", "efficiency", "reward")
+
+Policy = Callable[[UAVSwarmEnv], Tensor]
+
+
+def interval(values: list[float]) -> dict[str, float]:
+    """Mean and the half-width of its normal-approximation 95 % interval."""
+    n = len(values)
+    mean = sum(values) / n
+    var = sum((v - mean) ** 2 for v in values) / (n - 1) if n > 1 else 0.0
+    return {"mean": mean, "ci95": 1.96 * math.sqrt(var / n), "n": n}
+
+
+def load_learner(checkpoint: Path, device: str = "cpu") -> tuple[MADDPG, dict[str, Any]]:
+    """The learner saved in a run folder (its config.json and checkpoint.pt)."""
+    folder = checkpoint if checkpoint.is_dir() else checkpoint.parent
+    config_file, weights = folder / "config.json", folder / CHECKPOINT
+    if not config_file.exists() or not weights.exists():
+        raise ValueError(f"checkpoint: no {CHECKPOINT} and config.json in {folder}")
+    saved = json.loads(config_file.read_text())
+    algo_config, _ = learner_config(saved["algo"], {**saved["algo_config"], "device": device})
+    env_config = with_overrides(EnvConfig(), saved["env_config"])
+    learner = LEARNERS[saved["algo"]](algo_config, env_config, seed=saved["seed"])
+    state = torch.load(weights, map_location=device, weights_only=True)
+    learner.load_state_dict({k: v for k, v in state["learner"].items() if k != "replay"})
+    return learner, saved
+
+
+def run_episodes(
+    env: UAVSwarmEnv, policy: Policy, episodes: int, after_step: Callable[[Any], None] | None = None
+) -> dict[str, list[float]]:
+    """Step until ``episodes`` episodes finished; every metric's per-episode values."""
+    collected: dict[str, list[float]] = {}
+    finished = 0
+    while finished < episodes:
+        out = env.step(policy(env))
+        if after_step is not None:
+            after_step(out)
+        if out.episode is None:
+            continue
+        for i in out.done.nonzero().squeeze(1).tolist():
+            if finished >= episodes:
+                break
+            for name, value in out.episode.items():
+                collected.setdefault(name, []).append(float(value[i]))
+            finished += 1
+    return collected
+
+
+def decision_ms(policy: Policy, env: UAVSwarmEnv, repeats: int = 200) -> list[float]:
+    """Milliseconds for all UAVs of one environment to choose their actions, per step."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        actions = policy(env)
+        times.append((time.perf_counter() - start) * 1e3)
+        env.step(actions)
+    return times
+
+
+def evaluate(
+    episodes: int,
+    checkpoint: Path | None = None,
+    algo: str | None = None,
+    scenario: str | None = None,
+    seed: int = 12345,
+    overrides: dict[str, Any] | None = None,
+    n_envs: int = 128,
+) -> dict[str, Any]:
+    """Evaluate a checkpoint (deterministic actor) or the classical planner."""
+    overrides = dict(overrides or {})
+    if checkpoint is not None:
+        learner, saved = load_learner(checkpoint)
+        env_overrides = {**saved["env_config"], **overrides}
+        if scenario is not None:
+            sizes = {k: v for k, v in SCENARIOS[scenario].items() if env_overrides[k] != v}
+            if sizes:
+                raise ValueError(
+                    f"scenario: the checkpoint was trained with {saved['env_config']['n_uavs']} "
+                    f"UAVs, {saved['env_config']['n_targets']} targets and "
+                    f"{saved['env_config']['n_threats']} threat zones; {scenario} differs"
+                )
+        scenario = saved["scenario"]
+
+        def make_policy(env: UAVSwarmEnv) -> Policy:
+            learner.begin(env.n_envs)
+            return lambda e: learner.act(e.obs)
+
+        after = learner.after_step
+        name = saved["algo"]
+    elif algo == "classical":
+        classical_fields = set(ClassicalConfig.__dataclass_fields__)
+        planner_config = with_overrides(
+            ClassicalConfig(), {k: v for k, v in overrides.items() if k in classical_fields}
+        )
+        env_overrides = {k: v for k, v in overrides.items() if k not in classical_fields}
+        scenario = scenario or "3a2o"
+
+        def make_policy(env: UAVSwarmEnv) -> Policy:
+            planner = ClassicalPlanner(planner_config, env.config)
+            return planner.act
+
+        after = None
+        name = "classical-full" if planner_config.full_information else "classical"
+    else:
+        raise ValueError("eval: give --checkpoint DIR, or --algo classical")
+    env = make(scenario, n_envs=min(n_envs, episodes), seed=seed, **env_overrides)
+    with torch.no_grad():
+        values = run_episodes(env, make_policy(env), episodes, after)
+        single = make(scenario, n_envs=1, seed=seed + 1, **env_overrides)
+        latency = decision_ms(make_policy(single), single)
+    report: dict[str, Any] = {"algo": name, "scenario": scenario, "episodes": episodes}
+    for metric in HEADLINE:
+        report[metric] = interval(values[metric])
+    report["decision_ms"] = interval(latency)
+    report["all"] = {metric: interval(v) for metric, v in values.items()}
+    return report

@@ -1,0 +1,204 @@
+"""The paper's comparison, end to end: train, evaluate, tabulate, plot -> docs/results.md.
+
+For each scenario: MADDPG and CMD-MADDPG trained over seeds, then evaluated with their
+deterministic policies; the classical planner with full and with incomplete information on
+the same evaluation seeds. Tables give mean ± 95 % interval over seeds; plots follow the
+paper's Figs. 4-7. ``--episodes`` and ``--seeds`` shrink the budget for a quick run, and the
+report says which budget produced it.
+"""
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from swarmdeck.evaluate import HEADLINE, evaluate, interval
+from swarmdeck.train import FileReporter, TrainSpec, train
+
+LEARNED = ("maddpg", "cmd-maddpg")
+COLUMNS = (*HEADLINE, "decision_ms")
+
+
+def _mean_over_seeds(reports: list[dict[str, Any]], metric: str) -> dict[str, float]:
+    return interval([r[metric]["mean"] for r in reports])
+
+
+def _cell(figure: dict[str, float]) -> str:
+    return f"{figure['mean']:.3f} ± {figure['ci95']:.3f}"
+
+
+def run_scenario(
+    scenario: str,
+    seeds: list[int],
+    episodes: int,
+    eval_episodes: int,
+    out: Path,
+    overrides: dict[str, Any],
+) -> dict[str, Any]:
+    """Train and evaluate every method on one scenario; returns the rows of its table."""
+    rows: dict[str, Any] = {}
+    for algo in LEARNED:
+        reports, walls = [], []
+        for seed in seeds:
+            folder = out / scenario / algo / f"seed{seed}"
+            spec = TrainSpec(
+                algo=algo,
+                scenario=scenario,
+                seed=seed,
+                overrides={**overrides, "episodes": episodes},
+                out=folder,
+            )
+            reporter = FileReporter(folder, episodes, quiet=True)
+            try:
+                summary = train(spec, reporter)
+            finally:
+                reporter.close()
+            walls.append(summary["wall_s"])
+            reports.append(evaluate(eval_episodes, checkpoint=folder, seed=10_000 + seed))
+        rows[algo] = {m: _mean_over_seeds(reports, m) for m in COLUMNS}
+        rows[algo]["train_wall_s"] = interval(walls)
+    for full in (True, False):
+        reports = [
+            evaluate(
+                eval_episodes,
+                algo="classical",
+                scenario=scenario,
+                seed=10_000 + seed,
+                overrides={"full_information": full},
+            )
+            for seed in seeds
+        ]
+        name = "classical (full information)" if full else "classical (incomplete information)"
+        rows[name] = {m: _mean_over_seeds(reports, m) for m in COLUMNS}
+        rows[name]["train_wall_s"] = {"mean": 0.0, "ci95": 0.0, "n": len(seeds)}
+    return rows
+
+
+def curves(folder: Path, metric: str, window: int) -> list[float]:
+    """A metric's moving average over episodes from one run's metrics.jsonl."""
+    values = [json.loads(line)[metric] for line in (folder / "metrics.jsonl").open()]
+    out, total = [], 0.0
+    for i, v in enumerate(values):
+        total += v - (values[i - window] if i >= window else 0.0)
+        out.append(total / min(i + 1, window))
+    return out
+
+
+def plot_scenario(scenario: str, seeds: list[int], out: Path, images: Path) -> list[Path]:
+    """Figs. 4-6 analogues: TEC and global reward against episodes, mean and seed band."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    colours = {"maddpg": "#0072B2", "cmd-maddpg": "#D55E00"}
+    written = []
+    for metric, label in (("tec", "TEC per episode"), ("reward", "global reward")):
+        fig = Figure(figsize=(6, 3.4))
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot()
+        for algo in LEARNED:
+            runs = [curves(out / scenario / algo / f"seed{s}", metric, 100) for s in seeds]
+            length = min(len(r) for r in runs)
+            mean = [sum(r[i] for r in runs) / len(runs) for i in range(length)]
+            low = [min(r[i] for r in runs) for i in range(length)]
+            high = [max(r[i] for r in runs) for i in range(length)]
+            x = list(range(length))
+            ax.plot(x, mean, color=colours[algo], label=algo)
+            ax.fill_between(x, low, high, color=colours[algo], alpha=0.2, linewidth=0)
+        ax.set_xlabel("episode")
+        ax.set_ylabel(label + " (100-episode mean)")
+        ax.set_title(f"{scenario}: {label}, mean and min-max over {len(seeds)} seeds")
+        ax.legend()
+        fig.tight_layout()
+        path = images / f"{scenario}-{metric}.png"
+        fig.savefig(path, dpi=110)
+        written.append(path)
+    return written
+
+
+def write_report(
+    results: dict[str, Any],
+    args: argparse.Namespace,
+    command: str,
+    images: dict[str, list[Path]],
+    path: Path,
+    elapsed: float,
+) -> None:
+    """docs/results.md from the measured rows; the verdicts are computed, not written."""
+    lines = [
+        "# Reproduction results\n",
+        f"Produced by `{command}` in {elapsed / 60:.1f} min on this machine (2 CPU cores).",
+        f"Budget: {args.episodes} training episodes per run (the paper's Table 1: 20,000), "
+        f"seeds {args.seeds}, {args.eval_episodes} evaluation episodes per seed.\n",
+    ]
+    for scenario, rows in results.items():
+        lines += [
+            f"## {scenario}\n",
+            "| method | capture rate | TEC | UAV-UAV conflicts | efficiency | reward | "
+            "decision ms | train wall s |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for method, row in rows.items():
+            cells = [_cell(row[m]) for m in COLUMNS] + [_cell(row["train_wall_s"])]
+            lines.append(f"| {method} | " + " | ".join(cells) + " |")
+        lines.append("")
+        cmd, mad = rows["cmd-maddpg"], rows["maddpg"]
+        best_classical = max(
+            v["capture_rate"]["mean"] for k, v in rows.items() if k.startswith("classical")
+        )
+        verdicts = [
+            "CMD-MADDPG captures more than MADDPG"
+            if cmd["capture_rate"]["mean"]
+            > mad["capture_rate"]["mean"] + cmd["capture_rate"]["ci95"]
+            else "CMD-MADDPG does **not** capture clearly more than MADDPG",
+            "CMD-MADDPG has fewer threat collisions than MADDPG"
+            if cmd["tec"]["mean"] < mad["tec"]["mean"] - cmd["tec"]["ci95"]
+            else "CMD-MADDPG does **not** have clearly fewer threat collisions than MADDPG",
+            "the learners beat the classical planner's capture rate"
+            if max(cmd["capture_rate"]["mean"], mad["capture_rate"]["mean"]) > best_classical
+            else "the learners **lose** to the classical planner on capture rate",
+        ]
+        lines.append("Measured: " + "; ".join(verdicts) + ".\n")
+        for image in images.get(scenario, []):
+            lines.append(f"![{image.stem}](img/{image.name})\n")
+    path.write_text("\n".join(lines))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``swarmdeck reproduce``."""
+    parser = argparse.ArgumentParser(prog="swarmdeck reproduce")
+    parser.add_argument("--scenarios", nargs="+", default=["3a2o", "5a5o", "7a5o", "10a5o"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--episodes", type=int, default=20_000)
+    parser.add_argument("--eval-episodes", type=int, default=200)
+    parser.add_argument("--out", default="runs/reproduce")
+    parser.add_argument("--report", default="docs/results.md")
+    args = parser.parse_args(argv)
+    if args.episodes < 1 or args.eval_episodes < 1:
+        raise ValueError("episodes: expected integer >= 1")
+    start = time.perf_counter()
+    out, report = Path(args.out), Path(args.report)
+    images_dir = report.parent / "img"
+    images_dir.mkdir(parents=True, exist_ok=True)
+    results, images = {}, {}
+    for scenario in args.scenarios:
+        results[scenario] = run_scenario(
+            scenario, args.seeds, args.episodes, args.eval_episodes, out, {}
+        )
+        images[scenario] = plot_scenario(scenario, args.seeds, out, images_dir)
+    command = "swarmdeck reproduce " + " ".join(
+        [
+            f"--scenarios {' '.join(args.scenarios)}",
+            f"--seeds {' '.join(map(str, args.seeds))}",
+            f"--episodes {args.episodes}",
+            f"--eval-episodes {args.eval_episodes}",
+        ]
+    )
+    write_report(results, args, command, images, report, time.perf_counter() - start)
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    return 0 if all(math.isfinite(r["maddpg"]["reward"]["mean"]) for r in results.values()) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
