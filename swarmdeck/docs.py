@@ -8,6 +8,9 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from swarmdeck.algos.classical import ClassicalConfig
+from swarmdeck.algos.cmd_maddpg import CmdMaddpgConfig
+from swarmdeck.algos.maddpg import MaddpgConfig
 from swarmdeck.config import field_types
 from swarmdeck.env.config import SCENARIOS, EnvConfig
 from swarmdeck.env.metrics import METRICS
@@ -36,15 +39,7 @@ def config_page() -> str:
         "| field | type | default | bounds | meaning |",
         "|---|---|---|---|---|",
     ]
-    types = field_types(EnvConfig)
-    defaults = EnvConfig()
-    for f in dataclasses.fields(EnvConfig):
-        default = getattr(defaults, f.name)
-        shown = f"{default:.6g}" if isinstance(default, float) else str(default)
-        meta = dict(f.metadata)
-        lines.append(
-            f"| `{f.name}` | {types[f.name].__name__} | {shown} | {_bounds(meta)} | {meta['doc']} |"
-        )
+    lines += _rows(EnvConfig)
     lines += [
         "",
         "Cross-field rules: `target_max_speed < uav_max_speed` (eq. 5), "
@@ -58,7 +53,28 @@ def config_page() -> str:
         lines.append(
             f"| `{name}` | {fields['n_uavs']} | {fields['n_targets']} | {fields['n_threats']} |"
         )
+    for title, cls in (
+        ("MADDPG (`swarmdeck.algos.maddpg.MaddpgConfig`)", MaddpgConfig),
+        ("CMD-MADDPG (`swarmdeck.algos.cmd_maddpg.CmdMaddpgConfig`)", CmdMaddpgConfig),
+        ("Classical planner (`swarmdeck.algos.classical.ClassicalConfig`)", ClassicalConfig),
+    ):
+        lines += ["", f"## {title}\n", "| field | type | default | bounds | meaning |",
+                  "|---|---|---|---|---|", *_rows(cls)]
     return "\n".join(lines) + "\n"
+
+
+def _rows(cls: type) -> list[str]:
+    """One table row per field of a config dataclass."""
+    types = field_types(cls)
+    defaults = cls()
+    rows = []
+    for f in dataclasses.fields(cls):
+        default = getattr(defaults, f.name)
+        shown = f"{default:.6g}" if isinstance(default, float) else str(default)
+        meta = dict(f.metadata)
+        kind = types[f.name].__name__
+        rows.append(f"| `{f.name}` | {kind} | {shown} | {_bounds(meta)} | {meta['doc']} |")
+    return rows
 
 
 def metrics_page() -> str:
