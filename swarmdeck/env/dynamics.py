@@ -102,7 +102,8 @@ class StepKernel:
     def compile(self) -> None:
         """Fuse each stage of the step with ``torch.compile``. The stages stay separate graphs
         on purpose: their outputs are then materialised once, instead of being recomputed
-        inside every consumer (measured: one whole-step graph ran 2.6x slower)."""
+        inside every consumer (measured at 8192 envs: 17.7 ms per step as one graph, 13.5 ms as
+        three)."""
         self.move = torch.compile(self.move, dynamic=False)  # type: ignore[method-assign]
         self.events = torch.compile(self.events, dynamic=False)  # type: ignore[method-assign]
         self.observe = torch.compile(self.observe, dynamic=False)  # type: ignore[method-assign]
