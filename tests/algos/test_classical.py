@@ -9,15 +9,17 @@ import pytest
 import torch
 from torch import Tensor
 
-from swarmdeck.algos.classical import (
-    ASSIGNMENTS,
-    ClassicalConfig,
-    ClassicalPlanner,
+from swarmdeck.algos.assignment import (
     assign_targets,
     assignment_cost_matrix,
     greedy,
     hungarian,
     match,
+)
+from swarmdeck.algos.classical import (
+    ASSIGNMENTS,
+    ClassicalConfig,
+    ClassicalPlanner,
     pure_pursuit,
 )
 from swarmdeck.env import make
