@@ -117,6 +117,41 @@ def plot_scenario(scenario: str, seeds: list[int], out: Path, images: Path) -> l
     return written
 
 
+def _above(a: dict[str, Any], b: dict[str, Any], metric: str) -> bool:
+    """a's metric is above b's with non-overlapping 95 % intervals."""
+    return bool(a[metric]["mean"] - a[metric]["ci95"] > b[metric]["mean"] + b[metric]["ci95"])
+
+
+def _acting(learner: Any) -> Any:
+    """A learner's deterministic policy as a function of the env."""
+    return lambda env: learner.act(env.obs)
+
+
+def plot_trajectories(scenario: str, seed: int, out: Path, images: Path) -> list[Path]:
+    """Fig. 7 analogue: every method flies one episode from the same initial condition."""
+    from swarmdeck.algos.classical import ClassicalConfig, ClassicalPlanner
+    from swarmdeck.env import make
+    from swarmdeck.env.render import record_episode, render_frames
+    from swarmdeck.evaluate import load_learner
+
+    written = []
+    for method in (*LEARNED, "classical"):
+        env = make(scenario, n_envs=1, seed=777, auto_reset=False)
+        if method == "classical":
+            planner = ClassicalPlanner(ClassicalConfig(), env.config)
+            policy = planner.act
+        else:
+            learner, _ = load_learner(out / scenario / method / f"seed{seed}")
+            learner.begin(1)
+            policy = _acting(learner)
+
+        frames = record_episode(env, policy)
+        path = images / f"{scenario}-trajectories-{method}.png"
+        render_frames(frames, env.config, path, title=f"{scenario}, {method}: one episode")
+        written.append(path)
+    return written
+
+
 def write_report(
     results: dict[str, Any],
     args: argparse.Namespace,
@@ -130,7 +165,12 @@ def write_report(
         "# Reproduction results\n",
         f"Produced by `{command}` in {elapsed / 60:.1f} min on this machine (2 CPU cores).",
         f"Budget: {args.episodes} training episodes per run (the paper's Table 1: 20,000), "
-        f"seeds {args.seeds}, {args.eval_episodes} evaluation episodes per seed.\n",
+        f"seeds {args.seeds}, {args.eval_episodes} evaluation episodes per seed.",
+        "Each learner is trained with its defaults (docs/algorithms.md) and evaluated with its",
+        "deterministic policy on fresh seeded episodes; each table cell is the mean over seeds",
+        "of the per-seed means, ± the 95 % interval over seeds. The classical planner is",
+        "evaluated on the same evaluation seeds. Trajectory pictures: seed "
+        f"{args.seeds[0]}'s policies from one initial condition (env seed 777).\n",
     ]
     for scenario, rows in results.items():
         lines += [
@@ -147,19 +187,28 @@ def write_report(
         best_classical = max(
             v["capture_rate"]["mean"] for k, v in rows.items() if k.startswith("classical")
         )
-        verdicts = [
-            "CMD-MADDPG captures more than MADDPG"
-            if cmd["capture_rate"]["mean"]
-            > mad["capture_rate"]["mean"] + cmd["capture_rate"]["ci95"]
-            else "CMD-MADDPG does **not** capture clearly more than MADDPG",
-            "CMD-MADDPG has fewer threat collisions than MADDPG"
-            if cmd["tec"]["mean"] < mad["tec"]["mean"] - cmd["tec"]["ci95"]
-            else "CMD-MADDPG does **not** have clearly fewer threat collisions than MADDPG",
+        seeds = cmd["capture_rate"]["n"]
+        if seeds < 2:
+            verdicts = ["with one seed, no comparison between the learners is claimed"]
+        else:
+            verdicts = [
+                "CMD-MADDPG captures more than MADDPG"
+                if _above(cmd, mad, "capture_rate")
+                else "CMD-MADDPG does **not** capture clearly more than MADDPG",
+                "CMD-MADDPG has fewer threat collisions than MADDPG"
+                if _above(mad, cmd, "tec")
+                else "CMD-MADDPG does **not** have clearly fewer threat collisions than MADDPG",
+            ]
+        verdicts.append(
             "the learners beat the classical planner's capture rate"
             if max(cmd["capture_rate"]["mean"], mad["capture_rate"]["mean"]) > best_classical
-            else "the learners **lose** to the classical planner on capture rate",
-        ]
-        lines.append("Measured: " + "; ".join(verdicts) + ".\n")
+            else "the learners **lose** to the classical planner on capture rate"
+        )
+        lines.append(
+            'Measured ("clearly": the 95 % intervals over seeds do not overlap): '
+            + "; ".join(verdicts)
+            + ".\n"
+        )
         for image in images.get(scenario, []):
             lines.append(f"![{image.stem}](img/{image.name})\n")
     path.write_text("\n".join(lines))
@@ -187,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
             scenario, args.seeds, args.episodes, args.eval_episodes, out, {}
         )
         images[scenario] = plot_scenario(scenario, args.seeds, out, images_dir)
+        images[scenario] += plot_trajectories(scenario, args.seeds[0], out, images_dir)
     command = "swarmdeck reproduce " + " ".join(
         [
             f"--scenarios {' '.join(args.scenarios)}",
