@@ -170,7 +170,8 @@ def write_report(
         "deterministic policy on fresh seeded episodes; each table cell is the mean over seeds",
         "of the per-seed means, ± the 95 % interval over seeds. The classical planner is",
         "evaluated on the same evaluation seeds. Trajectory pictures: seed "
-        f"{args.seeds[0]}'s policies from one initial condition (env seed 777).\n",
+        f"{args.seeds[0]}'s policies from one initial condition (env seed 777).",
+        "What we tried, and how we read these results: [experiments.md](experiments.md).\n",
     ]
     for scenario, rows in results.items():
         lines += [

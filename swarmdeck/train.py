@@ -66,6 +66,8 @@ class FileReporter:
     def episode(self, index: int, metrics: dict[str, float]) -> None:
         self.metrics.write(json.dumps({"episode": index, **metrics}) + "\n")
         self.recent = [*self.recent[-99:], metrics]
+        if (index + 1) % 100 == 0:
+            self.metrics.flush()
         if not self.quiet and (index + 1) % 100 == 0:
             mean = {k: sum(m[k] for m in self.recent) / len(self.recent) for k in self.recent[0]}
             print(
