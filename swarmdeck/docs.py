@@ -58,8 +58,13 @@ def config_page() -> str:
         ("CMD-MADDPG (`swarmdeck.algos.cmd_maddpg.CmdMaddpgConfig`)", CmdMaddpgConfig),
         ("Classical planner (`swarmdeck.algos.classical.ClassicalConfig`)", ClassicalConfig),
     ):
-        lines += ["", f"## {title}\n", "| field | type | default | bounds | meaning |",
-                  "|---|---|---|---|---|", *_rows(cls)]
+        lines += [
+            "",
+            f"## {title}\n",
+            "| field | type | default | bounds | meaning |",
+            "|---|---|---|---|---|",
+            *_rows(cls),
+        ]
     return "\n".join(lines) + "\n"
 
 
