@@ -17,7 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from swarmdeck.algos.common import BatchedLinear
-from swarmdeck.algos.maddpg import MADDPG, MaddpgConfig
+from swarmdeck.algos.maddpg import MADDPG, MaddpgConfig, reward_mode_field
 from swarmdeck.config import spec
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import StepOutput
@@ -30,12 +30,7 @@ N_STRATEGIES = len(HEADINGS)
 class CmdMaddpgConfig(MaddpgConfig):
     """MADDPG's fields plus the memory and the δ estimator's."""
 
-    reward_mode: str = spec(
-        "global+local",
-        "Reward each UAV learns from: 'global' (the team's mean reward, every "
-        "UAV alike) or 'global+local' (plus its own partial local terms, §3.4).",
-        choices=("global", "global+local"),
-    )
+    reward_mode: str = reward_mode_field("global+local")
     memory_size: int = spec(32, "Length of the shared memory vector.", lo=1, hi=1024)
     delta_alpha: float = spec(
         0.3, "Position gain of the δ estimator's alpha-beta tracking filter.", lo=0.01, hi=1.0

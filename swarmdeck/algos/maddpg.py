@@ -26,6 +26,16 @@ from swarmdeck.env.core import StepOutput
 from swarmdeck.env.dynamics import obs_dim
 
 
+def reward_mode_field(default: str) -> Any:
+    """The ``reward_mode`` field, whose default differs between MADDPG and CMD-MADDPG."""
+    return spec(
+        default,
+        "Reward each UAV learns from: 'global' (the team's mean reward, every UAV alike) or "
+        "'global+local' (plus its own partial local terms, §3.4).",
+        choices=("global", "global+local"),
+    )
+
+
 @dataclass(frozen=True)
 class MaddpgConfig:
     """Hyper-parameters of MADDPG; the defaults are the paper's Table 1 where it gives them."""
@@ -73,12 +83,7 @@ class MaddpgConfig:
     action_reg: float = spec(
         1e-3, "Penalty on the actor's squared pre-tanh outputs.", lo=0.0, hi=1.0
     )
-    reward_mode: str = spec(
-        "global",
-        "Reward each UAV learns from: 'global' (the team's mean reward, every UAV "
-        "alike) or 'global+local' (plus its own partial local terms, §3.4).",
-        choices=("global", "global+local"),
-    )
+    reward_mode: str = reward_mode_field("global")
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
