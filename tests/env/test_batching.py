@@ -29,13 +29,14 @@ def test_different_seeds_differ() -> None:
 
 def test_finished_environments_reset_on_their_own_and_report_metrics() -> None:
     env = make("3a2o", n_envs=6, seed=2, max_steps=10)
+    hover = torch.full((6, 3, 2), -1.0)  # nobody moves: no capture can end an episode early
     for _ in range(9):
-        out = env.step(torch.zeros(6, 3, 2))
-        assert out.episode is None or bool(out.terminated.any())
-    out = env.step(torch.zeros(6, 3, 2))
-    assert bool(out.done.all())
+        out = env.step(hover)
+        assert out.episode is None
+    out = env.step(hover)
+    assert bool(out.truncated.all())
     assert out.episode is not None
-    assert out.episode["episode_length"].tolist() == [10.0] * 6 or bool(out.terminated.any())
+    assert out.episode["episode_length"].tolist() == [10.0] * 6
     assert env.t.tolist() == [0] * 6
     assert not torch.equal(out.obs, out.next_obs)  # next_obs ends the old episode
     time_index = env.obs_dim - 1

@@ -75,17 +75,15 @@ def test_capture_pays_the_bonus_and_removes_the_target() -> None:
 
 
 def test_uav_that_meets_another_target_takes_it_and_the_loser_is_reassigned() -> None:
-    # UAV 1 sits on target 0 (UAV 0's); UAV 0 is left without a target and takes the nearest
-    # free one by fuzzy position: target 2 (near it), not target 1 (held by UAV 1) or 0 (dead).
+    # UAV 1 sits on target 0 (UAV 0's) and captures it; UAV 0 is left without a target. Every
+    # living target is held, so it takes the nearest by fuzzy position (target 1, 0.3 away),
+    # never the dead one. (test_reassignment_prefers_a_free_target covers the free case.)
     env = hand_env(
         [[0.0, 0.0], [0.6, 0.6], [-0.6, 0.6]],
         [[0.6, 0.65], [0.3, 0.0], [-0.6, -0.6]],
     )
     env.step(act(HOVER, HOVER, HOVER))
     assert env.target_alive[0].tolist() == [False, True, True]
-    assert env.assignment[0].tolist() == [2, 1, 2] or env.assignment[0].tolist() == [1, 1, 2]
-    # Target 1 is held by UAV 1, target 2 by UAV 2: both are taken, so UAV 0 shares the
-    # nearest (target 1 at distance 0.3).
     assert env.assignment[0].tolist() == [1, 1, 2]
 
 
