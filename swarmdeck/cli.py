@@ -47,7 +47,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from swarmdeck.algos.classical import ClassicalConfig
+    from swarmdeck.algos.configs import ClassicalConfig
     from swarmdeck.evaluate import evaluate
 
     types = {**field_types(EnvConfig), **field_types(ClassicalConfig)}

@@ -8,9 +8,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from swarmdeck.algos.classical import ClassicalConfig
-from swarmdeck.algos.cmd_maddpg import CmdMaddpgConfig
-from swarmdeck.algos.maddpg import MaddpgConfig
+from swarmdeck.algos.configs import ClassicalConfig, CmdMaddpgConfig, MaddpgConfig
 from swarmdeck.config import field_types
 from swarmdeck.env.config import SCENARIOS, EnvConfig
 from swarmdeck.env.metrics import METRICS

@@ -12,7 +12,8 @@ import torch
 from torch import Tensor
 
 from swarmdeck.algos import LEARNERS, learner_config
-from swarmdeck.algos.classical import ClassicalConfig, ClassicalPlanner
+from swarmdeck.algos.classical import ClassicalPlanner
+from swarmdeck.algos.configs import ClassicalConfig
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.config import with_overrides
 from swarmdeck.env import make

@@ -14,10 +14,20 @@ import time
 from pathlib import Path
 from typing import Any
 
+from swarmdeck.config import field_types, parse_assignment
+from swarmdeck.env.config import EnvConfig, scenario_config
 from swarmdeck.evaluate import HEADLINE, evaluate, interval
 from swarmdeck.train import FileReporter, TrainSpec, train
 
-LEARNED = ("maddpg", "cmd-maddpg")
+# Learned methods: name -> (algorithm, overrides). "maddpg+local" is the reward ablation:
+# MADDPG given CMD-MADDPG's global+local reward, to tell the reward's share of any gain from
+# the memory driver's and the delta critic's.
+METHODS: dict[str, tuple[str, dict[str, Any]]] = {
+    "maddpg": ("maddpg", {}),
+    "cmd-maddpg": ("cmd-maddpg", {}),
+    "maddpg+local": ("maddpg", {"reward_mode": "global+local"}),
+}
+COLOURS = {"maddpg": "#0072B2", "cmd-maddpg": "#D55E00", "maddpg+local": "#009E73"}
 COLUMNS = (*HEADLINE, "decision_ms")
 
 
@@ -36,18 +46,20 @@ def run_scenario(
     eval_episodes: int,
     out: Path,
     overrides: dict[str, Any],
+    methods: list[str],
 ) -> dict[str, Any]:
     """Train and evaluate every method on one scenario; returns the rows of its table."""
     rows: dict[str, Any] = {}
-    for algo in LEARNED:
+    for method in methods:
+        algo, extra = METHODS[method]
         reports, walls = [], []
         for seed in seeds:
-            folder = out / scenario / algo / f"seed{seed}"
+            folder = out / scenario / method / f"seed{seed}"
             spec = TrainSpec(
                 algo=algo,
                 scenario=scenario,
                 seed=seed,
-                overrides={**overrides, "episodes": episodes},
+                overrides={**overrides, **extra, "episodes": episodes},
                 out=folder,
             )
             reporter = FileReporter(folder, episodes, quiet=True)
@@ -57,8 +69,8 @@ def run_scenario(
                 reporter.close()
             walls.append(summary["wall_s"])
             reports.append(evaluate(eval_episodes, checkpoint=folder, seed=10_000 + seed))
-        rows[algo] = {m: _mean_over_seeds(reports, m) for m in COLUMNS}
-        rows[algo]["train_wall_s"] = interval(walls)
+        rows[method] = {m: _mean_over_seeds(reports, m) for m in COLUMNS}
+        rows[method]["train_wall_s"] = interval(walls)
     for full in (True, False):
         reports = [
             evaluate(
@@ -66,7 +78,7 @@ def run_scenario(
                 algo="classical",
                 scenario=scenario,
                 seed=10_000 + seed,
-                overrides={"full_information": full},
+                overrides={**overrides, "full_information": full},
             )
             for seed in seeds
         ]
@@ -86,26 +98,27 @@ def curves(folder: Path, metric: str, window: int) -> list[float]:
     return out
 
 
-def plot_scenario(scenario: str, seeds: list[int], out: Path, images: Path) -> list[Path]:
+def plot_scenario(
+    scenario: str, seeds: list[int], out: Path, images: Path, methods: list[str]
+) -> list[Path]:
     """Figs. 4-6 analogues: TEC and global reward against episodes, mean and seed band."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    colours = {"maddpg": "#0072B2", "cmd-maddpg": "#D55E00"}
     written = []
     for metric, label in (("tec", "TEC per episode"), ("reward", "global reward")):
         fig = Figure(figsize=(6, 3.4))
         FigureCanvasAgg(fig)
         ax = fig.add_subplot()
-        for algo in LEARNED:
-            runs = [curves(out / scenario / algo / f"seed{s}", metric, 100) for s in seeds]
+        for method in methods:
+            runs = [curves(out / scenario / method / f"seed{s}", metric, 100) for s in seeds]
             length = min(len(r) for r in runs)
             mean = [sum(r[i] for r in runs) / len(runs) for i in range(length)]
             low = [min(r[i] for r in runs) for i in range(length)]
             high = [max(r[i] for r in runs) for i in range(length)]
             x = list(range(length))
-            ax.plot(x, mean, color=colours[algo], label=algo)
-            ax.fill_between(x, low, high, color=colours[algo], alpha=0.2, linewidth=0)
+            ax.plot(x, mean, color=COLOURS[method], label=method)
+            ax.fill_between(x, low, high, color=COLOURS[method], alpha=0.2, linewidth=0)
         ax.set_xlabel("episode")
         ax.set_ylabel(label + " (100-episode mean)")
         ax.set_title(f"{scenario}: {label}, mean and min-max over {len(seeds)} seeds")
@@ -127,15 +140,18 @@ def _acting(learner: Any) -> Any:
     return lambda env: learner.act(env.obs)
 
 
-def plot_trajectories(scenario: str, seed: int, out: Path, images: Path) -> list[Path]:
+def plot_trajectories(
+    scenario: str, seed: int, out: Path, images: Path, methods: list[str]
+) -> list[Path]:
     """Fig. 7 analogue: every method flies one episode from the same initial condition."""
-    from swarmdeck.algos.classical import ClassicalConfig, ClassicalPlanner
+    from swarmdeck.algos.classical import ClassicalPlanner
+    from swarmdeck.algos.configs import ClassicalConfig
     from swarmdeck.env import make
     from swarmdeck.env.render import record_episode, render_frames
     from swarmdeck.evaluate import load_learner
 
     written = []
-    for method in (*LEARNED, "classical"):
+    for method in (*methods, "classical"):
         env = make(scenario, n_envs=1, seed=777, auto_reset=False)
         if method == "classical":
             planner = ClassicalPlanner(ClassicalConfig(), env.config)
@@ -152,6 +168,45 @@ def plot_trajectories(scenario: str, seed: int, out: Path, images: Path) -> list
     return written
 
 
+def _compare(rows: dict[str, Any], a: str, b: str) -> list[str]:
+    """Computed verdicts of method a against method b on capture rate and TEC."""
+    first, second = rows[a], rows[b]
+    return [
+        f"{a} captures clearly more than {b}"
+        if _above(first, second, "capture_rate")
+        else f"{a} does **not** capture clearly more than {b}",
+        f"{a} has clearly fewer threat collisions than {b}"
+        if _above(second, first, "tec")
+        else f"{a} does **not** have clearly fewer threat collisions than {b}",
+    ]
+
+
+def _verdicts(rows: dict[str, Any]) -> str:
+    """The scenario's verdict line: learners against each other and against the planner."""
+    learned = [m for m in METHODS if m in rows]
+    verdicts: list[str] = []
+    if min(rows[m]["capture_rate"]["n"] for m in learned) < 2:
+        verdicts.append("with one seed, no comparison between the learners is claimed")
+    else:
+        for other in ("maddpg", "maddpg+local"):
+            if "cmd-maddpg" in rows and other in rows:
+                verdicts += _compare(rows, "cmd-maddpg", other)
+    best_classical = max(
+        v["capture_rate"]["mean"] for k, v in rows.items() if k.startswith("classical")
+    )
+    best_learned = max(rows[m]["capture_rate"]["mean"] for m in learned)
+    verdicts.append(
+        "the learners beat the classical planner's capture rate"
+        if best_learned > best_classical
+        else "the learners **lose** to the classical planner on capture rate"
+    )
+    return (
+        'Measured ("clearly": the 95 % intervals over seeds do not overlap): '
+        + "; ".join(verdicts)
+        + ".\n"
+    )
+
+
 def write_report(
     results: dict[str, Any],
     args: argparse.Namespace,
@@ -166,7 +221,10 @@ def write_report(
         f"Produced by `{command}` in {elapsed / 60:.1f} min on this machine (2 CPU cores).",
         f"Budget: {args.episodes} training episodes per run (the paper's Table 1: 20,000), "
         f"seeds {args.seeds}, {args.eval_episodes} evaluation episodes per seed.",
-        "Each learner is trained with its defaults (docs/algorithms.md) and evaluated with its",
+        "Each learner is trained with its defaults (docs/algorithms.md)"
+        + (f" and the settings {args.set}" if args.set else "")
+        + "; `maddpg+local` is MADDPG with CMD-MADDPG's global+local reward (the reward",
+        "ablation). Each is evaluated with its",
         "deterministic policy on fresh seeded episodes; each table cell is the mean over seeds",
         "of the per-seed means, ± the 95 % interval over seeds. The classical planner is",
         "evaluated on the same evaluation seeds. Trajectory pictures: seed "
@@ -184,32 +242,7 @@ def write_report(
             cells = [_cell(row[m]) for m in COLUMNS] + [_cell(row["train_wall_s"])]
             lines.append(f"| {method} | " + " | ".join(cells) + " |")
         lines.append("")
-        cmd, mad = rows["cmd-maddpg"], rows["maddpg"]
-        best_classical = max(
-            v["capture_rate"]["mean"] for k, v in rows.items() if k.startswith("classical")
-        )
-        seeds = cmd["capture_rate"]["n"]
-        if seeds < 2:
-            verdicts = ["with one seed, no comparison between the learners is claimed"]
-        else:
-            verdicts = [
-                "CMD-MADDPG captures more than MADDPG"
-                if _above(cmd, mad, "capture_rate")
-                else "CMD-MADDPG does **not** capture clearly more than MADDPG",
-                "CMD-MADDPG has fewer threat collisions than MADDPG"
-                if _above(mad, cmd, "tec")
-                else "CMD-MADDPG does **not** have clearly fewer threat collisions than MADDPG",
-            ]
-        verdicts.append(
-            "the learners beat the classical planner's capture rate"
-            if max(cmd["capture_rate"]["mean"], mad["capture_rate"]["mean"]) > best_classical
-            else "the learners **lose** to the classical planner on capture rate"
-        )
-        lines.append(
-            'Measured ("clearly": the 95 % intervals over seeds do not overlap): '
-            + "; ".join(verdicts)
-            + ".\n"
-        )
+        lines.append(_verdicts(rows))
         for image in images.get(scenario, []):
             lines.append(f"![{image.stem}](img/{image.name})\n")
     path.write_text("\n".join(lines))
@@ -224,9 +257,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--eval-episodes", type=int, default=200)
     parser.add_argument("--out", default="runs/reproduce")
     parser.add_argument("--report", default="docs/results.md")
+    parser.add_argument(
+        "--methods", nargs="+", choices=list(METHODS), default=list(METHODS), metavar="METHOD"
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="an environment field for every method, the classical planner included",
+    )
     args = parser.parse_args(argv)
     if args.episodes < 1 or args.eval_episodes < 1:
         raise ValueError("episodes: expected integer >= 1")
+    types = field_types(EnvConfig)
+    overrides = dict(parse_assignment(pair, types) for pair in args.set)
+    for scenario in args.scenarios:
+        scenario_config(scenario, **overrides)  # validate before hours of training
     start = time.perf_counter()
     out, report = Path(args.out), Path(args.report)
     images_dir = report.parent / "img"
@@ -234,21 +281,28 @@ def main(argv: list[str] | None = None) -> int:
     results, images = {}, {}
     for scenario in args.scenarios:
         results[scenario] = run_scenario(
-            scenario, args.seeds, args.episodes, args.eval_episodes, out, {}
+            scenario, args.seeds, args.episodes, args.eval_episodes, out, overrides, args.methods
         )
-        images[scenario] = plot_scenario(scenario, args.seeds, out, images_dir)
-        images[scenario] += plot_trajectories(scenario, args.seeds[0], out, images_dir)
+        images[scenario] = plot_scenario(scenario, args.seeds, out, images_dir, args.methods)
+        images[scenario] += plot_trajectories(
+            scenario, args.seeds[0], out, images_dir, args.methods
+        )
     command = "swarmdeck reproduce " + " ".join(
         [
             f"--scenarios {' '.join(args.scenarios)}",
             f"--seeds {' '.join(map(str, args.seeds))}",
             f"--episodes {args.episodes}",
             f"--eval-episodes {args.eval_episodes}",
+            f"--methods {' '.join(args.methods)}",
+            *(f"--set {pair}" for pair in args.set),
         ]
     )
     write_report(results, args, command, images, report, time.perf_counter() - start)
     (out / "results.json").write_text(json.dumps(results, indent=1))
-    return 0 if all(math.isfinite(r["maddpg"]["reward"]["mean"]) for r in results.values()) else 1
+    finite = all(
+        math.isfinite(row["reward"]["mean"]) for rows in results.values() for row in rows.values()
+    )
+    return 0 if finite else 1
 
 
 if __name__ == "__main__":

@@ -1,18 +1,36 @@
 """The learners and the classical planner, looked up by name.
 
-``LEARNERS`` maps an algorithm's name to its learner class and ``CONFIGS`` to its config
-dataclass; the command line, the trainer and the server all go through these two tables.
+``CONFIGS`` maps an algorithm's name to its config dataclass and ``LEARNERS`` to its learner
+class; the command line, the trainer and the server all go through these tables. This module
+and ``configs`` are torch-free (the server validates runs with them); ``LEARNERS`` imports the
+torch code when first used.
 """
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from swarmdeck.algos.cmd_maddpg import CMDMADDPG, CmdMaddpgConfig
-from swarmdeck.algos.maddpg import MADDPG, MaddpgConfig
+from swarmdeck.algos.configs import ClassicalConfig, CmdMaddpgConfig, MaddpgConfig
 from swarmdeck.config import with_overrides
 from swarmdeck.env.config import EnvConfig
 
-LEARNERS: dict[str, type[MADDPG]] = {"maddpg": MADDPG, "cmd-maddpg": CMDMADDPG}
+if TYPE_CHECKING:
+    from swarmdeck.algos.maddpg import MADDPG
+
+    LEARNERS: dict[str, type[MADDPG]]
+
+__all__ = ["CONFIGS", "LEARNERS", "ClassicalConfig", "learner_config"]
+
 CONFIGS: dict[str, type[MaddpgConfig]] = {"maddpg": MaddpgConfig, "cmd-maddpg": CmdMaddpgConfig}
+
+
+def __getattr__(name: str) -> Any:
+    if name == "LEARNERS":
+        from swarmdeck.algos.cmd_maddpg import CMDMADDPG
+        from swarmdeck.algos.maddpg import MADDPG
+
+        learners: dict[str, type[MADDPG]] = {"maddpg": MADDPG, "cmd-maddpg": CMDMADDPG}
+        globals()["LEARNERS"] = learners
+        return learners
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def learner_config(algo: str, overrides: dict[str, Any]) -> tuple[MaddpgConfig, dict[str, Any]]:

@@ -38,13 +38,12 @@ from swarmdeck.algos.assignment import (
     matching_lower_bound,
     targets_of,
 )
-from swarmdeck.config import spec, validate_fields
+from swarmdeck.algos.configs import ClassicalConfig
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import UAVSwarmEnv
 from swarmdeck.env.dynamics import obs_layout
 
 #: The assignment rules of ``ClassicalConfig.assignment``.
-ASSIGNMENTS = ("hungarian", "greedy", "env")
 
 #: EMA weight of the newest displacement in the target velocity estimate (used by lookahead):
 #: true positions move smoothly, fuzzy ones carry fresh noise every step and need more smoothing.
@@ -54,93 +53,6 @@ VELOCITY_SMOOTHING = {True: 0.5, False: 0.1}
 #: Radians by which the other side around a threat zone must be shorter before a UAV that is
 #: already going around it on one side turns to the other.
 DETOUR_HYSTERESIS = 0.5
-
-
-@dataclass(frozen=True)
-class ClassicalConfig:
-    """The classical planner: what it knows, how it assigns targets, how it steers."""
-
-    full_information: bool = spec(
-        False,
-        "Plan with the true target and threat positions and every threat zone (an oracle); "
-        "false: only what the UAVs observe (fuzzy targets, threat zones inside each UAV's "
-        "sensing range).",
-    )
-    assignment: str = spec(
-        "hungarian",
-        "UAV-to-target assignment: 'hungarian' (exact minimum total distance, batched), "
-        "'greedy' (repeatedly the closest free pair), 'env' (keep the environment's).",
-        choices=ASSIGNMENTS,
-    )
-    reassign_margin: float = spec(
-        0.5,
-        "Between captures, the assignment changes only when a new one shortens the team's "
-        "total UAV-target distance by more than this: the fuzzy positions carry fresh noise "
-        "every step, and a small margin lets the UAVs dither between near-equal matchings.",
-        lo=0.0,
-        hi=1000.0,
-    )
-    repulsion_gain: float = spec(
-        0.4,
-        "Gain of the threat-zone (and wall) repulsion; the attraction toward the target has "
-        "magnitude 1. The repulsion is gain * (range / gap - 1), gap = distance beyond the "
-        "early-warning ring (threat_radius + uav_radius + warning_margin).",
-        lo=0.0,
-        hi=100.0,
-    )
-    repulsion_range: float = spec(
-        0.15,
-        "Distance beyond a threat zone's early-warning ring at which its repulsion starts.",
-        lo=1e-3,
-        hi=10.0,
-    )
-    tangential_gain: float = spec(
-        1.0,
-        "Gain of the sideways push around a threat zone that lies toward the target (the "
-        "escape from the potential field's local minima); 0 gives a pure radial field.",
-        lo=0.0,
-        hi=100.0,
-    )
-    uav_repulsion_gain: float = spec(
-        0.5,
-        "Gain of the repulsion between teammates: gain * (range / gap - 1), gap = distance "
-        "beyond their early-warning ring (2 * uav_radius + warning_margin).",
-        lo=0.0,
-        hi=100.0,
-    )
-    uav_repulsion_range: float = spec(
-        0.1,
-        "Distance beyond the teammates' early-warning ring (2 * uav_radius + warning_margin) "
-        "at which their mutual repulsion starts.",
-        lo=1e-3,
-        hi=10.0,
-    )
-    wall_range: float = spec(
-        0.05,
-        "Distance from the farthest a UAV can fly (arena_half_size - uav_radius) at which the "
-        "walls start to repel it, with repulsion_gain.",
-        lo=1e-3,
-        hi=10.0,
-    )
-    max_repulsion: float = spec(
-        5.0,
-        "Cap on each repulsion's magnitude (threat zone, teammate, wall; the attraction is 1), "
-        "reached at the latest at the ring: opposing repulsions, as from a zone beside a wall, "
-        "then cancel instead of one drowning the attraction and the tangential push.",
-        lo=0.0,
-        hi=1e6,
-    )
-    lookahead: float = spec(
-        0.0,
-        "Steps of estimated target motion to lead the aim by (capped by the UAV's time to "
-        "reach the target); the velocity is estimated from the perceived positions, which "
-        "are noisy under incomplete information. 0: aim at the perceived position.",
-        lo=0.0,
-        hi=100.0,
-    )
-
-    def __post_init__(self) -> None:
-        validate_fields(self)
 
 
 # ------------------------------------------------------------------------------ perception

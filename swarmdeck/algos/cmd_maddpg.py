@@ -11,40 +11,17 @@ position history (``HeadingEstimator``).
 (c) The reward: the global reward plus the partial local terms (``reward_mode``).
 """
 
-from dataclasses import dataclass
-
 import torch
 from torch import Tensor, nn
 
 from swarmdeck.algos.common import BatchedLinear
-from swarmdeck.algos.maddpg import MADDPG, MaddpgConfig, reward_mode_field
-from swarmdeck.config import spec
+from swarmdeck.algos.configs import CmdMaddpgConfig, MaddpgConfig
+from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import StepOutput
 from swarmdeck.env.dynamics import HEADINGS, obs_layout
 
 N_STRATEGIES = len(HEADINGS)
-
-
-@dataclass(frozen=True)
-class CmdMaddpgConfig(MaddpgConfig):
-    """MADDPG's fields plus the memory and the δ estimator's."""
-
-    reward_mode: str = reward_mode_field("global+local")
-    memory_size: int = spec(32, "Length of the shared memory vector.", lo=1, hi=1024)
-    delta_alpha: float = spec(
-        0.3, "Position gain of the δ estimator's alpha-beta tracking filter.", lo=0.01, hi=1.0
-    )
-    delta_beta: float = spec(
-        0.05,
-        "Velocity gain of the δ estimator's alpha-beta filter (smaller: smoother, "
-        "slower to notice a turn).",
-        lo=0.001,
-        hi=1.0,
-    )
-    delta_speed: float = spec(
-        0.007, "The δ estimator's prior target speed per step (in arena units).", lo=1e-5, hi=1.0
-    )
 
 
 class MemoryActor(nn.Module):

@@ -8,7 +8,6 @@ extra input, and what the replay stores.
 """
 
 import copy
-from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -20,82 +19,10 @@ from swarmdeck.algos.common import (
     clip_grad_per_agent,
     soft_update,
 )
-from swarmdeck.config import spec, validate_fields
+from swarmdeck.algos.configs import MaddpgConfig
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import StepOutput
 from swarmdeck.env.dynamics import obs_dim
-
-
-def reward_mode_field(default: str) -> Any:
-    """The ``reward_mode`` field, whose default differs between MADDPG and CMD-MADDPG."""
-    return spec(
-        default,
-        "Reward each UAV learns from: 'global' (the team's mean reward, every UAV alike) or "
-        "'global+local' (plus its own partial local terms, §3.4).",
-        choices=("global", "global+local"),
-    )
-
-
-@dataclass(frozen=True)
-class MaddpgConfig:
-    """Hyper-parameters of MADDPG; the defaults are the paper's Table 1 where it gives them."""
-
-    episodes: int = spec(
-        20_000, "Training episodes, summed over the parallel envs (Table 1).", lo=1, hi=10_000_000
-    )
-    actor_lr: float = spec(0.01, "Actor learning rate, Adam (Table 1: 0.01).", lo=1e-6, hi=1.0)
-    critic_lr: float = spec(0.01, "Critic learning rate, Adam (Table 1: 0.01).", lo=1e-6, hi=1.0)
-    gamma: float = spec(0.95, "Discount factor (Table 1: 0.95).", lo=0.0, hi=1.0)
-    batch_size: int = spec(
-        1024, "Transitions per gradient update (Table 1: 1024).", lo=1, hi=65_536
-    )
-    tau: float = spec(0.01, "Soft-update rate of the target networks.", lo=1e-5, hi=1.0)
-    hidden: int = spec(
-        64, "Width of the two hidden layers of every actor and critic.", lo=4, hi=1024
-    )
-    buffer_size: int = spec(
-        1_000_000, "Replay capacity in transitions (one per env step).", lo=1_000, hi=20_000_000
-    )
-    n_envs: int = spec(
-        128,
-        "Environments stepped in parallel to collect experience (128 x 1 update per step: an "
-        "update-to-data ratio near MPE's MADDPG, one update per 100 transitions).",
-        lo=1,
-        hi=65_536,
-    )
-    updates_per_iteration: int = spec(
-        1,
-        "Gradient updates after each parallel env step (update-to-data ratio = this / n_envs).",
-        lo=1,
-        hi=1_000,
-    )
-    warmup_transitions: int = spec(
-        10_000, "Transitions collected before the first update.", lo=0, hi=10_000_000
-    )
-    noise_start: float = spec(
-        0.3, "Std of the Gaussian exploration noise at the start.", lo=0.0, hi=2.0
-    )
-    noise_end: float = spec(0.05, "Std of the exploration noise after the decay.", lo=0.0, hi=2.0)
-    noise_decay: float = spec(
-        0.5, "Fraction of the episodes over which the noise decays linearly.", lo=0.0, hi=1.0
-    )
-    grad_clip: float = spec(0.5, "Max gradient norm per agent and network.", lo=1e-3, hi=1e3)
-    action_reg: float = spec(
-        1e-3, "Penalty on the actor's squared pre-tanh outputs.", lo=0.0, hi=1.0
-    )
-    reward_mode: str = reward_mode_field("global")
-    checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
-    device: str = spec(
-        "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
-    )
-
-    def __post_init__(self) -> None:
-        validate_fields(self)
-
-    def env_overrides(self) -> dict[str, Any]:
-        """The environment fields this algorithm sets (its reward mode)."""
-        local = 1.0 if self.reward_mode == "global+local" else 0.0
-        return {"local_reward_weight": local, "global_reward_weight": 1.0}
 
 
 class MADDPG:

@@ -103,20 +103,22 @@ class EnvConfig:
     )
     capture_bonus: float = spec(10.0, "Reward to a UAV that captures a target.", lo=0.0, hi=1e4)
     threat_penalty: float = spec(
-        10.0,
-        "Penalty per step per threat zone a UAV is inside (an actual collision).",
+        1.0,
+        "Penalty per step per threat zone a UAV is inside (an actual collision). The paper "
+        "gives no value; 1.0 keeps the penalties on the scale of the progress reward, which "
+        "the learners need (docs/experiments.md: at 10.0 they learn to hover).",
         lo=0.0,
         hi=1e4,
     )
     warning_penalty: float = spec(
-        1.0,
+        0.1,
         "Penalty per step per threat zone or teammate whose early-warning margin a UAV is "
         "inside (the pseudo-collision).",
         lo=0.0,
         hi=1e4,
     )
     conflict_penalty: float = spec(
-        5.0,
+        0.5,
         "Penalty per step per teammate a UAV is in contact with (UAV-UAV conflict).",
         lo=0.0,
         hi=1e4,

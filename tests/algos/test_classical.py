@@ -16,12 +16,8 @@ from swarmdeck.algos.assignment import (
     hungarian,
     match,
 )
-from swarmdeck.algos.classical import (
-    ASSIGNMENTS,
-    ClassicalConfig,
-    ClassicalPlanner,
-    pure_pursuit,
-)
+from swarmdeck.algos.classical import ClassicalPlanner, pure_pursuit
+from swarmdeck.algos.configs import ASSIGNMENTS, ClassicalConfig
 from swarmdeck.env import make
 from swarmdeck.env.core import UAVSwarmEnv
 from tests.env.conftest import hand_env

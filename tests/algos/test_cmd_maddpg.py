@@ -5,7 +5,8 @@ import math
 import pytest
 import torch
 
-from swarmdeck.algos.cmd_maddpg import CMDMADDPG, CmdMaddpgConfig, HeadingEstimator, MemoryActor
+from swarmdeck.algos.cmd_maddpg import CMDMADDPG, HeadingEstimator, MemoryActor
+from swarmdeck.algos.configs import CmdMaddpgConfig
 from swarmdeck.env import make, scenario_config
 
 

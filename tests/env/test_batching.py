@@ -136,5 +136,5 @@ def test_metrics_survive_the_auto_reset_that_follows_them() -> None:
     episode = {name: value[0].item() for name, value in out.episode.items()}
     assert episode["tec"] == 1.0
     assert episode["early_warnings"] == 1.0
-    assert episode["reward"] < -20
+    assert episode["reward"] <= -2 * env.config.threat_penalty  # two steps inside the zone
     assert float(env.state["ep_tec"][0]) == 0.0  # the new episode starts at zero

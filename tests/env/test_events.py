@@ -9,10 +9,11 @@ from tests.env.conftest import HOVER, act, hand_env
 def test_threat_collision_is_counted_once_per_entry_and_paid_every_step() -> None:
     # UAV centre 0.1 from the zone centre: inside 0.05 + 0.09 = 0.14.
     env = hand_env([[0.0, 0.0]], [[-0.8, -0.8]], threat_pos=[[0.1, 0.0]], max_steps=3)
+    c = env.config
     for _ in range(2):
         out = env.step(act(HOVER))
-        assert out.reward_terms["threat_collision"][0, 0].item() == pytest.approx(-10.0)
-        assert out.reward_terms["early_warning"][0, 0].item() == pytest.approx(-1.0)
+        assert out.reward_terms["threat_collision"][0, 0].item() == pytest.approx(-c.threat_penalty)
+        assert out.reward_terms["early_warning"][0, 0].item() == pytest.approx(-c.warning_penalty)
     out = env.step(act(HOVER))
     assert out.episode is not None
     assert out.episode["tec"][0].item() == 1.0
@@ -43,7 +44,8 @@ def test_early_warning_margin_without_collision() -> None:
     env = hand_env([[0.0, 0.0]], [[-0.8, -0.8]], threat_pos=[[0.16, 0.0]])
     out = env.step(act(HOVER))
     assert out.reward_terms["threat_collision"][0, 0].item() == 0.0
-    assert out.reward_terms["early_warning"][0, 0].item() == pytest.approx(-1.0)
+    warning = -env.config.warning_penalty
+    assert out.reward_terms["early_warning"][0, 0].item() == pytest.approx(warning)
     assert float(env.state["ep_tec"][0]) == 0.0
     assert float(env.state["ep_early_warnings"][0]) == 1.0
 
@@ -51,8 +53,9 @@ def test_early_warning_margin_without_collision() -> None:
 def test_uav_uav_conflict_counts_the_pair_once() -> None:
     env = hand_env([[0.0, 0.0], [0.08, 0.0]], [[-0.8, -0.8], [0.8, 0.8]])
     out = env.step(act(HOVER, HOVER))
-    assert out.reward_terms["uav_conflict"][0].tolist() == pytest.approx([-5.0, -5.0])
-    assert out.reward_terms["early_warning"][0].tolist() == pytest.approx([-1.0, -1.0])
+    conflict, warning = -env.config.conflict_penalty, -env.config.warning_penalty
+    assert out.reward_terms["uav_conflict"][0].tolist() == pytest.approx([conflict] * 2)
+    assert out.reward_terms["early_warning"][0].tolist() == pytest.approx([warning] * 2)
     assert float(env.state["ep_uav_conflicts"][0]) == 1.0
     assert float(env.state["ep_early_warnings"][0]) == 1.0
 
@@ -61,7 +64,8 @@ def test_uavs_in_each_others_margin_only() -> None:
     env = hand_env([[0.0, 0.0], [0.12, 0.0]], [[-0.8, -0.8], [0.8, 0.8]])
     out = env.step(act(HOVER, HOVER))
     assert out.reward_terms["uav_conflict"][0].tolist() == [0.0, 0.0]
-    assert out.reward_terms["early_warning"][0].tolist() == pytest.approx([-1.0, -1.0])
+    warning = -env.config.warning_penalty
+    assert out.reward_terms["early_warning"][0].tolist() == pytest.approx([warning] * 2)
 
 
 def test_capture_pays_the_bonus_and_removes_the_target() -> None:

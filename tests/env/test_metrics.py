@@ -55,9 +55,11 @@ def test_collision_metrics_add_up_over_an_episode() -> None:
     assert out.episode is not None
     assert out.episode["uav_conflicts"][0].item() == 1.0
     assert out.episode["tec"][0].item() == 2.0  # both UAVs are inside the zone
-    # Per step: each UAV -10 (zone) -1 (zone margin) -1 (teammate margin) -5 (conflict)
-    # - 0.05 (time); progress 0 (nobody moves); 3 steps, 2 UAVs.
-    assert out.episode["reward"][0].item() == pytest.approx(-17.05 * 2 * 3, abs=1e-4)
+    # Per step, each UAV pays the zone, the zone's margin, the teammate's margin, the
+    # conflict and the time penalty; progress 0 (nobody moves); 3 steps, 2 UAVs.
+    c = env.config
+    per_step = c.threat_penalty + 2 * c.warning_penalty + c.conflict_penalty + c.time_penalty
+    assert out.episode["reward"][0].item() == pytest.approx(-per_step * 2 * 3, abs=1e-4)
 
 
 def test_every_metric_is_defined_and_reported() -> None:

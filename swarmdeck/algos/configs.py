@@ -1,0 +1,194 @@
+"""The algorithms' config dataclasses, torch-free so that the server can validate runs.
+
+One frozen dataclass per algorithm; every field is declared with ``spec`` (default, docstring,
+bounds), validated on construction, and documented in docs/config.md. The learners and the
+planner that use them live in ``maddpg``, ``cmd_maddpg`` and ``classical``.
+"""
+
+from dataclasses import dataclass
+from typing import Any
+
+from swarmdeck.config import spec, validate_fields
+
+#: UAV-to-target assignment methods of the classical planner.
+ASSIGNMENTS = ("hungarian", "greedy", "env")
+
+
+def reward_mode_field(default: str) -> Any:
+    """The ``reward_mode`` field, whose default differs between MADDPG and CMD-MADDPG."""
+    return spec(
+        default,
+        "Reward each UAV learns from: 'global' (the team's mean reward, every UAV alike) or "
+        "'global+local' (plus its own partial local terms, §3.4).",
+        choices=("global", "global+local"),
+    )
+
+
+@dataclass(frozen=True)
+class MaddpgConfig:
+    """Hyper-parameters of MADDPG; the defaults are the paper's Table 1 where it gives them."""
+
+    episodes: int = spec(
+        20_000, "Training episodes, summed over the parallel envs (Table 1).", lo=1, hi=10_000_000
+    )
+    actor_lr: float = spec(0.01, "Actor learning rate, Adam (Table 1: 0.01).", lo=1e-6, hi=1.0)
+    critic_lr: float = spec(0.01, "Critic learning rate, Adam (Table 1: 0.01).", lo=1e-6, hi=1.0)
+    gamma: float = spec(0.95, "Discount factor (Table 1: 0.95).", lo=0.0, hi=1.0)
+    batch_size: int = spec(
+        1024, "Transitions per gradient update (Table 1: 1024).", lo=1, hi=65_536
+    )
+    tau: float = spec(0.01, "Soft-update rate of the target networks.", lo=1e-5, hi=1.0)
+    hidden: int = spec(
+        64, "Width of the two hidden layers of every actor and critic.", lo=4, hi=1024
+    )
+    buffer_size: int = spec(
+        1_000_000, "Replay capacity in transitions (one per env step).", lo=1_000, hi=20_000_000
+    )
+    n_envs: int = spec(
+        128,
+        "Environments stepped in parallel to collect experience (128 x 1 update per step: an "
+        "update-to-data ratio near MPE's MADDPG, one update per 100 transitions).",
+        lo=1,
+        hi=65_536,
+    )
+    updates_per_iteration: int = spec(
+        1,
+        "Gradient updates after each parallel env step (update-to-data ratio = this / n_envs).",
+        lo=1,
+        hi=1_000,
+    )
+    warmup_transitions: int = spec(
+        10_000, "Transitions collected before the first update.", lo=0, hi=10_000_000
+    )
+    noise_start: float = spec(
+        0.3, "Std of the Gaussian exploration noise at the start.", lo=0.0, hi=2.0
+    )
+    noise_end: float = spec(0.05, "Std of the exploration noise after the decay.", lo=0.0, hi=2.0)
+    noise_decay: float = spec(
+        0.5, "Fraction of the episodes over which the noise decays linearly.", lo=0.0, hi=1.0
+    )
+    grad_clip: float = spec(0.5, "Max gradient norm per agent and network.", lo=1e-3, hi=1e3)
+    action_reg: float = spec(
+        1e-3, "Penalty on the actor's squared pre-tanh outputs.", lo=0.0, hi=1.0
+    )
+    reward_mode: str = reward_mode_field("global")
+    checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
+    device: str = spec(
+        "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
+    )
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+
+    def env_overrides(self) -> dict[str, Any]:
+        """The environment fields this algorithm sets (its reward mode)."""
+        local = 1.0 if self.reward_mode == "global+local" else 0.0
+        return {"local_reward_weight": local, "global_reward_weight": 1.0}
+
+
+@dataclass(frozen=True)
+class CmdMaddpgConfig(MaddpgConfig):
+    """MADDPG's fields plus the memory and the δ estimator's."""
+
+    reward_mode: str = reward_mode_field("global+local")
+    memory_size: int = spec(32, "Length of the shared memory vector.", lo=1, hi=1024)
+    delta_alpha: float = spec(
+        0.3, "Position gain of the δ estimator's alpha-beta tracking filter.", lo=0.01, hi=1.0
+    )
+    delta_beta: float = spec(
+        0.05,
+        "Velocity gain of the δ estimator's alpha-beta filter (smaller: smoother, "
+        "slower to notice a turn).",
+        lo=0.001,
+        hi=1.0,
+    )
+    delta_speed: float = spec(
+        0.007, "The δ estimator's prior target speed per step (in arena units).", lo=1e-5, hi=1.0
+    )
+
+
+@dataclass(frozen=True)
+class ClassicalConfig:
+    """The classical planner: what it knows, how it assigns targets, how it steers."""
+
+    full_information: bool = spec(
+        False,
+        "Plan with the true target and threat positions and every threat zone (an oracle); "
+        "false: only what the UAVs observe (fuzzy targets, threat zones inside each UAV's "
+        "sensing range).",
+    )
+    assignment: str = spec(
+        "hungarian",
+        "UAV-to-target assignment: 'hungarian' (exact minimum total distance, batched), "
+        "'greedy' (repeatedly the closest free pair), 'env' (keep the environment's).",
+        choices=ASSIGNMENTS,
+    )
+    reassign_margin: float = spec(
+        0.5,
+        "Between captures, the assignment changes only when a new one shortens the team's "
+        "total UAV-target distance by more than this: the fuzzy positions carry fresh noise "
+        "every step, and a small margin lets the UAVs dither between near-equal matchings.",
+        lo=0.0,
+        hi=1000.0,
+    )
+    repulsion_gain: float = spec(
+        0.4,
+        "Gain of the threat-zone (and wall) repulsion; the attraction toward the target has "
+        "magnitude 1. The repulsion is gain * (range / gap - 1), gap = distance beyond the "
+        "early-warning ring (threat_radius + uav_radius + warning_margin).",
+        lo=0.0,
+        hi=100.0,
+    )
+    repulsion_range: float = spec(
+        0.15,
+        "Distance beyond a threat zone's early-warning ring at which its repulsion starts.",
+        lo=1e-3,
+        hi=10.0,
+    )
+    tangential_gain: float = spec(
+        1.0,
+        "Gain of the sideways push around a threat zone that lies toward the target (the "
+        "escape from the potential field's local minima); 0 gives a pure radial field.",
+        lo=0.0,
+        hi=100.0,
+    )
+    uav_repulsion_gain: float = spec(
+        0.5,
+        "Gain of the repulsion between teammates: gain * (range / gap - 1), gap = distance "
+        "beyond their early-warning ring (2 * uav_radius + warning_margin).",
+        lo=0.0,
+        hi=100.0,
+    )
+    uav_repulsion_range: float = spec(
+        0.1,
+        "Distance beyond the teammates' early-warning ring (2 * uav_radius + warning_margin) "
+        "at which their mutual repulsion starts.",
+        lo=1e-3,
+        hi=10.0,
+    )
+    wall_range: float = spec(
+        0.05,
+        "Distance from the farthest a UAV can fly (arena_half_size - uav_radius) at which the "
+        "walls start to repel it, with repulsion_gain.",
+        lo=1e-3,
+        hi=10.0,
+    )
+    max_repulsion: float = spec(
+        5.0,
+        "Cap on each repulsion's magnitude (threat zone, teammate, wall; the attraction is 1), "
+        "reached at the latest at the ring: opposing repulsions, as from a zone beside a wall, "
+        "then cancel instead of one drowning the attraction and the tangential push.",
+        lo=0.0,
+        hi=1e6,
+    )
+    lookahead: float = spec(
+        0.0,
+        "Steps of estimated target motion to lead the aim by (capped by the UAV's time to "
+        "reach the target); the velocity is estimated from the perceived positions, which "
+        "are noisy under incomplete information. 0: aim at the perceived position.",
+        lo=0.0,
+        hi=100.0,
+    )
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
