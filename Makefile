@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-dev
 
-.PHONY: test lint typecheck pytest bench-env docs clean
+.PHONY: test lint typecheck pytest bench-env bench-train docs clean
 
 # Create the virtualenv and install the project with its dev extras (re-run when pyproject changes).
 $(STAMP): pyproject.toml
@@ -13,12 +13,24 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+SERVE_STAMP := $(VENV)/.installed-serve
+
+$(SERVE_STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[server]'
+	touch $(SERVE_STAMP)
+
+## The experiment server on http://127.0.0.1:8000 with SQLite under ./data and a local worker.
+serve: $(SERVE_STAMP)
+	$(BIN)/swarmdeck serve
+
 ## The whole suite: lint, types, tests. Exits non-zero on any failure.
 test: $(STAMP) lint typecheck pytest
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/ruff format --check swarmdeck tests bench
+	$(BIN)/ruff format --check swarmdeck backend db workers tests bench
 
 typecheck: $(STAMP)
 	$(BIN)/mypy
@@ -30,6 +42,14 @@ pytest: $(STAMP)
 bench-env: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[bench]'
 	$(BIN)/python bench/env_throughput.py
+
+## The trainer's throughput beside AgileRL's MADDPG, which lives in its own venv (.venv-peer)
+## so that the project's torch is never replaced; the constraints pin torch to 2.13.0.
+PEER_VENV := .venv-peer
+bench-train: $(STAMP)
+	test -x $(PEER_VENV)/bin/python || $(PYTHON) -m venv $(PEER_VENV)
+	$(PEER_VENV)/bin/python -m pip install --quiet -c bench/peer-constraints.txt torch agilerl peft
+	$(BIN)/python bench/train_throughput.py
 
 ## Regenerate the reference pages (docs/config.md, docs/metrics.md) from the code.
 docs: $(STAMP)

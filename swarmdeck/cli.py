@@ -3,6 +3,7 @@
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -79,9 +80,28 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+PLUGINS = "swarmdeck.commands"
+
+
+def _plugin(name: str) -> Callable[[list[str]], int] | None:
+    """A subcommand another installed package registers (``serve``, ``worker``), found by
+    entry point so that this package never imports the server."""
+    from importlib.metadata import entry_points
+
+    for point in entry_points(group=PLUGINS, name=name):
+        command: Callable[[list[str]], int] = point.load()
+        return command
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``swarmdeck`` command."""
-    parser = argparse.ArgumentParser(prog="swarmdeck", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="swarmdeck",
+        description=__doc__,
+        epilog="With the server extra installed: swarmdeck serve (the experiment server with a "
+        "local worker), swarmdeck worker (a worker for a remote server).",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     train = sub.add_parser("train", help="train MADDPG or CMD-MADDPG on a scenario")
     train.add_argument("--algo", required=True, choices=["maddpg", "cmd-maddpg"])
@@ -120,6 +140,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     rep.set_defaults(func=None)
     raw = sys.argv[1:] if argv is None else argv
+    plugin = _plugin(raw[0]) if raw else None
+    if plugin is not None:
+        return plugin(raw[1:])
     if raw[:1] == ["reproduce"]:
         from swarmdeck.reproduce import main as reproduce
 
