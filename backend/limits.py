@@ -13,10 +13,6 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 UPLOAD_SUFFIX = "/checkpoint"
 
 
-class BodyTooLargeError(Exception):
-    pass
-
-
 async def _reply(send: Send, status: int, detail: str) -> None:
     body = json.dumps({"detail": detail}).encode()
     await send(
@@ -65,25 +61,25 @@ class BodyLimit:
                 )
                 return
         seen = 0
-        started = False
+        refused = False
 
         async def counted() -> Message:
-            nonlocal seen
+            nonlocal seen, refused
+            if refused:
+                return {"type": "http.disconnect"}
             message = await receive()
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
                 if seen > limit:
-                    raise BodyTooLargeError
+                    # Answer 413 now; the app sees a client that went away, and whatever it
+                    # tries to send is dropped by ``guarded``.
+                    refused = True
+                    await _reply(send, 413, f"body: over the limit of {limit} bytes")
+                    return {"type": "http.disconnect"}
             return message
 
-        async def tracked(message: Message) -> None:
-            nonlocal started
-            if message["type"] == "http.response.start":
-                started = True
-            await send(message)
+        async def guarded(message: Message) -> None:
+            if not refused:
+                await send(message)
 
-        try:
-            await self.app(scope, counted, tracked)
-        except BodyTooLargeError:
-            if not started:
-                await _reply(send, 413, f"body: over the limit of {limit} bytes")
+        await self.app(scope, counted, guarded)

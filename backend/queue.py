@@ -243,8 +243,13 @@ def report(
             insert = sqlite_insert if db.is_sqlite else pg_insert
             for start in range(0, len(rows), 5_000):
                 chunk = rows[start : start + 5_000]
-                statement = insert(MetricPoint).values(chunk).on_conflict_do_nothing()
-                stored += session.execute(statement).rowcount or 0  # type: ignore[attr-defined]
+                statement = (
+                    insert(MetricPoint)
+                    .values(chunk)
+                    .on_conflict_do_nothing()
+                    .returning(MetricPoint.step)
+                )
+                stored += len(session.execute(statement).all())
         for episode, episode_frames in frames:
             exists = session.scalar(
                 select(func.count())
