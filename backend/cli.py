@@ -1,6 +1,6 @@
 """``swarmdeck serve``: the experiment server with its embedded SQLite and a local worker.
 
-    swarmdeck serve [--host 127.0.0.1] [--port 8000] [--data data] [--workers 1]
+    swarmdeck serve [--host 127.0.0.1] [--port 8000] [--data-dir data] [--workers 1]
 
 Starts the backend (uvicorn), waits until it answers, then starts ``--workers`` local worker
 processes with the worker token, and prints the dashboard's URL with the user token in its
@@ -46,7 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--host", help="bind address (default 127.0.0.1: this machine only)")
     parser.add_argument("--port", type=int)
-    parser.add_argument("--data", type=Path, help="data directory (default ./data)")
+    parser.add_argument(
+        "--data-dir", "--data", dest="data", type=Path, help="data directory (default ./data)"
+    )
     parser.add_argument("--workers", type=int, default=1, help="local worker processes (0: none)")
     args = parser.parse_args(argv)
     settings = Settings.from_env()

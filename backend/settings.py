@@ -54,7 +54,7 @@ class Settings:
             host=env.get("SWARMDECK_HOST", "127.0.0.1"),
             port=_int("SWARMDECK_PORT", 8000),
             public_url=env.get("SWARMDECK_PUBLIC_URL") or None,
-            user_token=env.get("SWARMDECK_TOKEN") or None,
+            user_token=env.get("SWARMDECK_ADMIN_TOKEN") or None,
             worker_token=env.get("SWARMDECK_WORKER_TOKEN") or None,
             lease_s=_float("SWARMDECK_LEASE_S", 30.0),
             sweep_interval_s=_float("SWARMDECK_SWEEP_INTERVAL_S", 2.0),

@@ -430,7 +430,7 @@ class RunSupervisor:
             self.outbox.close()
 
     def _heartbeat_loop(self) -> None:
-        interval = max(0.05, self.run.lease_s / 3)
+        interval = max(0.05, min(self.run.lease_s / 3, 5.0))  # cancel lands within seconds
         while not self.heartbeat_stop.wait(interval):
             try:
                 cancel = self.api.heartbeat(self.run.id, self.run.attempt)

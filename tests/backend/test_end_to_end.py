@@ -42,7 +42,7 @@ def server(database_url: str, tmp_path: Path) -> Iterator[str]:
     port = free_port()
     env = {
         **os.environ,
-        "SWARMDECK_TOKEN": USER_TOKEN,
+        "SWARMDECK_ADMIN_TOKEN": USER_TOKEN,
         "SWARMDECK_WORKER_TOKEN": WORKER_TOKEN,
         "DATABASE_URL": database_url,
         "SWARMDECK_LEASE_S": "10",
