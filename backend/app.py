@@ -33,17 +33,21 @@ from fastapi import (
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, PlainTextResponse
+from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import func, select
 from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 import swarmdeck
 from backend import auth, queue
 from backend.auth import Principal
-from backend.limits import BodyLimit
+from backend.limits import BodyLimit, FailureLimiter
 from backend.live import Hub, run_topics
 from backend.runconfig import ConfigError, resolve, schemas
 from backend.schemas import (
+    MAX_INT,
     ClaimedRun,
     ClaimIn,
     ClaimOut,
@@ -63,6 +67,7 @@ from backend.schemas import (
     RunOut,
     RunPage,
     Series,
+    ShareCreate,
     ShareOut,
     TrajectoriesOut,
     TrajectoryOut,
@@ -79,12 +84,15 @@ from db.models import (
     TrajectoryFrame,
 )
 
-RunId = Annotated[int, PathParam(ge=1, le=2**62, description="A run's id")]
-ExperimentId = Annotated[int, PathParam(ge=1, le=2**62, description="An experiment's id")]
+RunId = Annotated[int, PathParam(ge=1, le=MAX_INT, description="A run's id")]
+ExperimentId = Annotated[int, PathParam(ge=1, le=MAX_INT, description="An experiment's id")]
 ERRORS: dict[int | str, dict[str, Any]] = {
     401: {"description": "Missing or unknown token"},
     403: {"description": "The token may not do this (a share link writing, a user as worker)"},
     404: {"description": "No such run or experiment (or not visible to this token)"},
+    413: {"description": "The body is over the size limit"},
+    415: {"description": "A body that is not application/json"},
+    429: {"description": "Too many unknown tokens from this address; see Retry-After"},
 }
 
 
@@ -99,6 +107,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     upgrade(db)
     tokens = auth.ensure_tokens(db, settings.data_dir, settings.user_token, settings.worker_token)
     hub = Hub()
+    limiter = FailureLimiter(settings.max_token_failures, 60.0)
+    sockets_per_token: dict[str, int] = {}
 
     async def sweeper() -> None:
         while True:
@@ -155,6 +165,30 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def _conflict(_: Request, error: queue.ConflictError) -> JSONResponse:
         return JSONResponse({"detail": str(error)}, status_code=409)
 
+    def allowed_methods(request: Request) -> set[str]:
+        """Every method the API routes of this path take. (Starlette's own Allow names only
+        the first route whose path matched, and GET and POST live on separate routes.)"""
+        allowed: set[str] = set()
+        for route in app.router.routes:
+            match, _ = route.matches({**request.scope, "method": "__none__"})
+            if match is not Match.NONE and isinstance(route, APIRoute) and route.include_in_schema:
+                allowed |= route.methods or set()
+        return allowed
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, error: StarletteHTTPException) -> Response:
+        headers = dict(error.headers or {})
+        if error.status_code == 400 and "parsing the body" in str(error.detail):
+            detail = [
+                {"loc": ["body"], "msg": "the body is not valid JSON", "type": "json_invalid"}
+            ]
+            return JSONResponse({"detail": detail}, status_code=422)
+        if error.status_code == 405:
+            headers["Allow"] = ", ".join(sorted(allowed_methods(request)))
+        return JSONResponse(
+            {"detail": error.detail}, status_code=error.status_code, headers=headers
+        )
+
     @app.exception_handler(RequestValidationError)
     async def _invalid(_: Request, error: RequestValidationError) -> JSONResponse:
         errors = [
@@ -164,14 +198,31 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse({"detail": errors}, status_code=422)
 
     # ---------------------------------------------------------------------- auth deps
+    def client_of(connection: Request | WebSocket) -> str:
+        return connection.client.host if connection.client else "unknown"
+
+    def check_token(client: str, token: str) -> Principal | None:
+        """The token's principal; unknown tokens count toward the client's failure limit."""
+        wait = limiter.blocked(client)
+        if wait:
+            raise HTTPException(
+                429, "too many unknown tokens from this address", {"Retry-After": f"{wait:.0f}"}
+            )
+        found = auth.resolve(db, token)
+        if found is None:
+            limiter.fail(client)
+        return found
+
     def principal(request: Request) -> Principal:
         header = request.headers.get("authorization", "")
         scheme, _, token = header.partition(" ")
         if scheme.lower() != "bearer" or not token.strip():
             raise HTTPException(401, "missing bearer token", {"WWW-Authenticate": "Bearer"})
-        found = auth.resolve(db, token.strip())
+        found = check_token(client_of(request), token.strip())
         if found is None:
-            raise HTTPException(401, "unknown or revoked token", {"WWW-Authenticate": "Bearer"})
+            raise HTTPException(
+                401, "unknown, revoked or expired token", {"WWW-Authenticate": "Bearer"}
+            )
         return found
 
     Who = Annotated[Principal, Depends(principal)]
@@ -285,7 +336,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         status: RunStatus | None = None,
         algo: Annotated[str | None, Query(max_length=32)] = None,
         scenario: Annotated[str | None, Query(max_length=64)] = None,
-        experiment_id: Annotated[int | None, Query(ge=1, le=2**62)] = None,
+        experiment_id: Annotated[int | None, Query(ge=1, le=MAX_INT)] = None,
         limit: Annotated[int, Query(ge=1, le=1000)] = 100,
         offset: Annotated[int, Query(ge=0, le=10**9)] = 0,
     ) -> RunPage:
@@ -478,7 +529,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def trajectories(
         run_id: RunId,
         who: Reader,
-        episode: Annotated[int | None, Query(ge=0, le=2**62)] = None,
+        episode: Annotated[int | None, Query(ge=0, le=MAX_INT)] = None,
         last: Annotated[int, Query(ge=0, le=50)] = 1,
     ) -> TrajectoriesOut:
         """Stored episodes of environment 0 for playback: one ``episode``, or the ``last`` N."""
@@ -591,9 +642,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         tags=["experiments"],
         responses=ERRORS,
     )
-    def share(experiment_id: ExperimentId, _: Writer) -> ShareOut:
-        """A read-only link to this experiment; its token reads the experiment and its runs."""
+    def share(experiment_id: ExperimentId, _: Writer, body: ShareCreate | None = None) -> ShareOut:
+        """A read-only link to this experiment; its token reads the experiment and its runs,
+        until revoked or, with ``expires_in_s``, until it expires."""
         token = auth.new_token()
+        now = time.time()
+        expires = now + body.expires_in_s if body and body.expires_in_s else None
         with db.write() as session:
             if session.get(Experiment, experiment_id) is None:
                 raise _not_found(f"experiment {experiment_id}")
@@ -601,11 +655,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 ShareLink(
                     experiment_id=experiment_id,
                     token_hash=auth.digest(token),
-                    created_at=time.time(),
+                    created_at=now,
                     revoked=False,
+                    expires_at=expires,
                 )
             )
-        return ShareOut(token=token, url=f"{settings.base_url}/s/{token}")
+        return ShareOut(token=token, url=f"{settings.base_url}/s/{token}", expires_at=expires)
 
     @app.delete(
         "/api/experiments/{experiment_id}/share/{token}",
@@ -694,7 +749,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         request: Request,
         _: Worker,
         attempt: Annotated[int, Query(ge=1)],
-        episode: Annotated[int, Query(ge=0, le=2**62)],
+        episode: Annotated[int, Query(ge=0, le=MAX_INT)],
     ) -> dict[str, Any]:
         """The raw bytes of a checkpoint (stored as a file; the server never loads it)."""
         incoming = settings.data_dir / "checkpoints" / "incoming"
@@ -775,7 +830,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             return
         header = websocket.headers.get("authorization", "")
         token = header.partition(" ")[2].strip() or websocket.query_params.get("token", "")
-        who = await run_in_threadpool(auth.resolve, db, token) if token else None
+        try:
+            who = (
+                await run_in_threadpool(check_token, client_of(websocket), token) if token else None
+            )
+        except HTTPException:
+            await websocket.close(code=4429, reason="too many unknown tokens")
+            return
         if who is None or who.kind == "worker":
             await websocket.close(code=4401, reason="missing or unknown token")
             return
@@ -784,15 +845,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         except (HTTPException, queue.NotFoundError):
             await websocket.close(code=4404, reason="not found")
             return
+        key = auth.digest(token)
+        if sockets_per_token.get(key, 0) >= settings.max_sockets_per_token:
+            await websocket.close(code=4429, reason="too many live connections for this token")
+            return
+        sockets_per_token[key] = sockets_per_token.get(key, 0) + 1
         subscriber = hub.subscribe(topics)
-        await websocket.accept()
         try:
-            await websocket.send_json({"type": "hello", **hello})
+            await websocket.accept()
+
+            async def send(message: dict[str, Any]) -> None:
+                # A client that stops reading fills the socket; past the timeout it is dropped.
+                await asyncio.wait_for(websocket.send_json(message), settings.ws_send_timeout_s)
+
+            await send({"type": "hello", **hello})
 
             async def drain() -> None:
                 while True:
                     batch = await subscriber.next_batch()
-                    await websocket.send_json({"type": "batch", "messages": batch})
+                    await send({"type": "batch", "messages": batch})
 
             async def listen() -> None:
                 while True:
@@ -805,12 +876,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             for task in pending:
                 task.cancel()
             for task in done:
-                with contextlib.suppress(WebSocketDisconnect, RuntimeError):
+                with contextlib.suppress(WebSocketDisconnect, RuntimeError, TimeoutError):
                     task.result()
-        except WebSocketDisconnect:
+        except (WebSocketDisconnect, TimeoutError):
             pass
         finally:
             hub.unsubscribe(subscriber)
+            sockets_per_token[key] -= 1
+            if not sockets_per_token[key]:
+                del sockets_per_token[key]
+            with contextlib.suppress(RuntimeError):
+                await websocket.close()
 
     @app.websocket("/api/runs/{run_id}/live")
     async def run_live(websocket: WebSocket, run_id: RunId) -> None:
@@ -844,16 +920,32 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.mount("/assets", StaticFiles(directory=settings.frontend_dir / "assets"), name="assets")
 
     @app.get("/s/{token}", include_in_schema=False)
-    def shared_page(token: str) -> Response:
+    def shared_page(token: str, request: Request) -> Response:
+        """The dashboard, opened read-only; an unknown, revoked or expired link is a 404."""
+        try:
+            found = check_token(client_of(request), token) if len(token) <= 100 else None
+        except HTTPException as error:
+            return JSONResponse({"detail": error.detail}, status_code=429, headers=error.headers)
+        if found is None or found.kind != "share":
+            return JSONResponse({"detail": "share link not found"}, status_code=404)
         return _page()
 
     @app.get("/{path:path}", include_in_schema=False)
-    def spa(path: str) -> Response:
+    def spa(path: str, request: Request) -> Response:
         if path.startswith("api/"):
-            raise _not_found(path)
-        candidate = (settings.frontend_dir / path).resolve()
+            allowed = allowed_methods(request)
+            if allowed:
+                raise HTTPException(
+                    405, "Method Not Allowed", {"Allow": ", ".join(sorted(allowed))}
+                )
+            raise HTTPException(404, "no such API route")
         root = settings.frontend_dir.resolve()
-        if path and candidate.is_file() and root in candidate.parents:
+        try:
+            candidate = (settings.frontend_dir / path).resolve()
+            inside = bool(path) and root in candidate.parents and candidate.is_file()
+        except (ValueError, OSError):  # NUL bytes, names too long: not a file of ours
+            inside = False
+        if inside:
             return FileResponse(candidate)
         return _page()
 

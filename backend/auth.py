@@ -52,7 +52,7 @@ def resolve(db: Database, token: str) -> Principal | None:
         share = session.scalars(
             select(ShareLink).where(ShareLink.token_hash == hashed, ShareLink.revoked.is_(False))
         ).first()
-        if share is not None:
+        if share is not None and (share.expires_at is None or share.expires_at > time.time()):
             return Principal("share", share.experiment_id)
     return None
 

@@ -6,10 +6,16 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from db.models import Experiment, Run, RunStatus
 
+#: The largest id, step or episode the API takes: JavaScript's largest exact integer, so the
+#: dashboard never rounds one.
+MAX_INT = 2**53 - 1
+#: The named scenarios of swarmdeck.env.config.SCENARIOS (a test keeps the two equal).
+Scenario = Literal["3a2o", "5a5o", "7a5o", "10a5o"]
+
 # Names people type: letters, digits, space and a few separators; no slashes, dots-only
 # names, control characters or path tricks.
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9 _:+()\-]{0,199}$"
-ID = Annotated[int, Field(ge=1, le=2**62)]
+ID = Annotated[int, Field(ge=1, le=MAX_INT)]
 Seed = Annotated[int, Field(ge=0, le=2**31 - 1)]
 Config = Annotated[
     dict[str, Any],
@@ -27,7 +33,7 @@ class Strict(BaseModel):
 
 class RunCreate(Strict):
     algo: Literal["maddpg", "cmd-maddpg"] = Field(examples=["cmd-maddpg"])
-    scenario: str = Field("3a2o", max_length=64, examples=["3a2o"])
+    scenario: Scenario = Field("3a2o", examples=["3a2o"])
     seed: Seed = 0
     config: Config = Field(default_factory=dict)
     experiment_id: ID | None = None
@@ -45,7 +51,7 @@ class RunCreate(Strict):
 
 class ExperimentCreate(Strict):
     name: str = Field(pattern=NAME_PATTERN, examples=["MADDPG vs CMD-MADDPG on 3a2o"])
-    scenario: str = Field("3a2o", max_length=64)
+    scenario: Scenario = "3a2o"
     algos: list[Literal["maddpg", "cmd-maddpg"]] = Field(
         min_length=1, max_length=8, examples=[["maddpg", "cmd-maddpg"]]
     )
@@ -151,9 +157,16 @@ class ExperimentPage(BaseModel):
     offset: int
 
 
+class ShareCreate(Strict):
+    expires_in_s: Annotated[int, Field(ge=60, le=366 * 86_400)] | None = Field(
+        None, description="Seconds until the link stops working; null: until revoked."
+    )
+
+
 class ShareOut(BaseModel):
     token: str = Field(description="Read-only bearer token for this experiment.")
     url: str = Field(examples=["http://127.0.0.1:8000/s/3q2Y..."])
+    expires_at: float | None = Field(None, description="UNIX seconds; null: until revoked")
 
 
 class Series(BaseModel):
@@ -218,14 +231,14 @@ class HeartbeatOut(BaseModel):
 
 
 class PointIn(Strict):
-    step: Annotated[int, Field(ge=0, le=2**62)]
+    step: Annotated[int, Field(ge=0, le=MAX_INT)]
     values: dict[Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]{0,63}$")], float | None] = Field(
         max_length=64
     )
 
 
 class FramesIn(Strict):
-    episode: Annotated[int, Field(ge=0, le=2**62)]
+    episode: Annotated[int, Field(ge=0, le=MAX_INT)]
     frames: list[dict[str, Any]] = Field(max_length=100_000)
 
 

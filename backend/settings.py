@@ -42,6 +42,9 @@ class Settings:
     # paper's Table 1 budget on 10a5o is 20,000 x 100 x 10 = 2e7.
     max_run_cost: float = 2e9
     cors_origins: list[str] = field(default_factory=list)
+    max_token_failures: int = 30  # unknown tokens per client address per minute, then 429
+    max_sockets_per_token: int = 16  # live WebSockets open at once per token
+    ws_send_timeout_s: float = 10.0  # a live client that reads nothing this long is dropped
     frontend_dir: Path = Path(__file__).resolve().parents[1] / "frontend" / "dist"
 
     @classmethod

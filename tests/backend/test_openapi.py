@@ -16,3 +16,12 @@ def test_every_route_has_a_summary_and_error_responses() -> None:
             assert operation.get("summary"), (method, path)
             if path != "/api/health":
                 assert "401" in operation["responses"], (method, path)
+
+
+def test_the_api_offers_every_named_scenario() -> None:
+    import typing
+
+    from backend.schemas import Scenario
+    from swarmdeck.env.config import SCENARIOS
+
+    assert set(typing.get_args(Scenario)) == set(SCENARIOS)

@@ -5,6 +5,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -95,7 +96,7 @@ class QueueMachine(RuleBasedStateMachine):
     @rule()
     def lease_expires(self) -> None:
         self.now += 2 * LEASE
-        changed = queue.sweep(self.db, now=self.now + 1e9)  # far past every lease
+        changed = queue.sweep(self.db, now=time.time() + 1e6)  # far past every lease
         if self.status is S.running:
             assert [r.id for r in changed] == [self.run_id]
             self.status = S.queued if self.attempt < self.limit else S.failed
