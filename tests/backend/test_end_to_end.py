@@ -132,7 +132,7 @@ def test_launch_watch_live_and_succeed(server: str) -> None:
     }
     experiment = httpx.post(f"{server}/api/experiments", json=body, headers=USER).json()
     messages = asyncio.run(collect_live(server, experiment["id"], time.monotonic() + 180))
-    steps = {}
+    steps: dict[int, list[int]] = {}
     for message in messages:
         if message["type"] == "points":
             steps.setdefault(message["run_id"], []).extend(p["step"] for p in message["points"])

@@ -69,7 +69,9 @@ class QueueMachine(RuleBasedStateMachine):
     @rule(stale=st.booleans(), steps=st.lists(st.integers(0, 9), max_size=4))
     def report(self, stale: bool, steps: list[int]) -> None:
         attempt = self.attempt - 1 if stale else self.attempt
-        points = [(s, {"reward": float(s)}) for s in steps]
+        points: list[tuple[int, dict[str, float | None]]] = [
+            (s, {"reward": float(s)}) for s in steps
+        ]
         if self.status is S.running and attempt == self.attempt and attempt >= 1:
             stored, _ = queue.report(self.db, self.run_id, attempt, points, [], LEASE)
             assert stored == len(set(steps) - self.stored)
@@ -135,7 +137,7 @@ class QueueMachine(RuleBasedStateMachine):
                 select(RunEvent).where(RunEvent.run_id == self.run_id).order_by(RunEvent.id)
             ).all()
             for event in events[1:]:
-                assert S(event.to_status) in ALLOWED[S(event.from_status)]
+                assert S(event.to_status) in ALLOWED[S(event.from_status or "")]
             assert events[-1].to_status == self.status.value
             steps = session.scalars(
                 select(MetricPoint.step).where(MetricPoint.run_id == self.run_id)

@@ -3,6 +3,7 @@ response matches the schema."""
 
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import schemathesis
 from hypothesis import HealthCheck, settings
@@ -38,7 +39,7 @@ CHECKS = settings(
 
 @schema.parametrize()
 @CHECKS
-def test_with_the_admin_token(case: schemathesis.Case) -> None:
+def test_with_the_admin_token(case: schemathesis.Case[Any]) -> None:
     # Valid-looking data may still be refused for reasons a schema cannot state (a config's
     # cross-field rules and cost quota, a run's state, an id that does not exist): the
     # "schema-valid data must be accepted" check is off; every other check is on.
@@ -50,7 +51,7 @@ def test_with_the_admin_token(case: schemathesis.Case) -> None:
 
 @schema.parametrize()
 @CHECKS
-def test_without_a_token(case: schemathesis.Case) -> None:
+def test_without_a_token(case: schemathesis.Case[Any]) -> None:
     response = case.call()
     assert response.status_code < 500
     if case.path != "/api/health":
