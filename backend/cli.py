@@ -51,7 +51,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--workers", type=int, default=1, help="local worker processes (0: none)")
     args = parser.parse_args(argv)
-    settings = Settings.from_env()
+    try:
+        settings = Settings.from_env()
+    except ValueError as error:
+        print(f"swarmdeck serve: error: {error}", file=sys.stderr)
+        return 2
     if args.host:
         settings.host = args.host
     if args.port is not None:

@@ -24,6 +24,22 @@ def _int(name: str, default: int) -> int:
         raise ValueError(f"{name}: expected an integer, got {raw!r}") from None
 
 
+PLACEHOLDER_WORDS = ("replace", "change", "placeholder", "example", "secret")
+MIN_TOKEN_LENGTH = 32
+
+
+def check_secret(name: str, value: str | None) -> None:
+    """Refuse a token that is short or still the placeholder of .env.example."""
+    if value is None:
+        return
+    lowered = value.lower()
+    if len(value) < MIN_TOKEN_LENGTH or any(word in lowered for word in PLACEHOLDER_WORDS):
+        raise ValueError(
+            f"{name}: refusing a placeholder or short token (need {MIN_TOKEN_LENGTH}+ random "
+            "characters, e.g. python3 -c 'import secrets; print(secrets.token_urlsafe(32))')"
+        )
+
+
 @dataclass
 class Settings:
     data_dir: Path = Path("data")
@@ -66,6 +82,19 @@ class Settings:
             max_run_cost=_float("SWARMDECK_MAX_RUN_COST", 2e9),
             cors_origins=origins,
         )
+
+    def __post_init__(self) -> None:
+        check_secret("SWARMDECK_ADMIN_TOKEN", self.user_token)
+        check_secret("SWARMDECK_WORKER_TOKEN", self.worker_token)
+        for name, value, low in (
+            ("SWARMDECK_LEASE_S", self.lease_s, 1.0),
+            ("SWARMDECK_SWEEP_INTERVAL_S", self.sweep_interval_s, 0.05),
+            ("SWARMDECK_MAX_ATTEMPTS", self.max_attempts, 1),
+            ("SWARMDECK_MAX_BODY_BYTES", self.max_body_bytes, 1_000),
+            ("SWARMDECK_PORT", self.port, 0),
+        ):
+            if not value >= low:
+                raise ValueError(f"{name}: expected at least {low}, got {value}")
 
     @property
     def base_url(self) -> str:

@@ -95,8 +95,18 @@ def lift(xy: npt.NDArray[np.floating], z: float) -> Floats:
     return np.concatenate([xy, np.full((*xy.shape[:-1], 1), z, np.float32)], axis=-1)
 
 
+def linear(colours: npt.ArrayLike) -> npt.NDArray[np.uint8]:
+    """sRGB 0-255 colours to the linear 0-255 values viser 1.1.1's client expects for
+    per-vertex, per-instance and point colours (it hands them to three.js unconverted, so sRGB
+    values would show washed out). Only a line set's single colour is converted by viser."""
+    srgb = np.asarray(colours, np.float64) / 255.0
+    lin = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
+    return np.round(lin * 255.0).astype(np.uint8)
+
+
 def uav_colours(n_uavs: int) -> npt.NDArray[np.uint8]:
-    return np.asarray([UAV_COLOURS[i % len(UAV_COLOURS)] for i in range(n_uavs)], np.uint8)
+    """One linear colour per UAV, cycling through the palette."""
+    return linear([UAV_COLOURS[i % len(UAV_COLOURS)] for i in range(n_uavs)])
 
 
 class Battlefield:
@@ -161,7 +171,7 @@ class Battlefield:
         mesh: Mesh,
         count: int,
         z: float,
-        colours: npt.NDArray[np.uint8] | tuple[int, int, int],
+        colours: npt.NDArray[np.uint8],
         opacity: float | None = None,
     ) -> None:
         if key in self.nodes:
@@ -192,13 +202,14 @@ class Battlefield:
         """(Re)create the nodes whose instance count is the number of entities."""
         g = self.geometry
         colours = uav_colours(n_uavs)
-        self._batched("threat_zones", disc(g.threat_radius), n_threats, Z_THREAT, THREAT, 0.85)
+        threat = disc(g.threat_radius)
+        self._batched("threat_zones", threat, n_threats, Z_THREAT, linear(THREAT), 0.9)
         warning = ring(g.threat_radius, g.threat_radius + max(g.warning_margin, 1e-4))
-        self._batched("warning_rings", warning, n_threats, Z_WARNING, WARNING, 0.55)
+        self._batched("warning_rings", warning, n_threats, Z_WARNING, linear(WARNING), 0.6)
         band = max(0.006 * g.arena_half_size, 0.02 * g.sensing_range)
         sensing = ring(max(g.sensing_range - band, 0.0), g.sensing_range)
-        self._batched("sensing_ranges", sensing, n_uavs, Z_SENSING, SENSING, 0.6)
-        self._batched("targets", disc(g.target_radius), n_targets, Z_TARGET, TARGET)
+        self._batched("sensing_ranges", sensing, n_uavs, Z_SENSING, linear(SENSING), 0.7)
+        self._batched("targets", disc(g.target_radius), n_targets, Z_TARGET, linear(TARGET))
         self._batched("uavs", dart(g.uav_radius), n_uavs, Z_UAV, colours)
         for key in ("fuzzy_targets", "assignments"):
             if key in self.nodes:
@@ -212,7 +223,7 @@ class Battlefield:
                 self.scene.add_point_cloud(
                     f"{ROOT}/fuzzy_targets",
                     np.zeros((n_targets, 3), np.float32),
-                    FUZZY,
+                    linear(FUZZY),
                     point_size=0.35 * g.target_radius,
                     point_shape="diamond",
                     precision="float32",
@@ -248,9 +259,9 @@ class Battlefield:
         if isinstance(targets, viser.BatchedMeshHandle):
             alive = episode.target_alive[index]
             targets.batched_positions = lift(episode.target_pos[index], Z_TARGET)
-            targets.batched_colors = np.where(alive[:, None], TARGET, TARGET_CAPTURED).astype(
-                np.uint8
-            )
+            targets.batched_colors = np.where(
+                alive[:, None], linear(TARGET), linear(TARGET_CAPTURED)
+            ).astype(np.uint8)
             targets.batched_opacities = np.where(alive, 1.0, 0.35).astype(np.float32)
         fuzzy = nodes.get("fuzzy_targets")
         if isinstance(fuzzy, viser.PointCloudHandle):

@@ -111,7 +111,7 @@ class Viewer:
             box.on_update(self._guarded(self._layer_toggle(layer)))
         h = Geometry.of_run(self.run).arena_half_size
         camera = self.server.initial_camera
-        camera.position = (0.0, -0.55 * h, 2.5 * h)
+        camera.position = (0.0, -0.15 * h, 2.1 * h)  # nearly top-down, the arena filling it
         camera.look_at = (0.0, 0.0, 0.0)
         camera.up = (0.0, 0.0, 1.0)
 
