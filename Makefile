@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-dev
 
-.PHONY: test lint typecheck pytest bench-env bench-train docs clean
+.PHONY: test lint typecheck pytest bench-env bench-train docs clean frontend chromium
 
 # Create the virtualenv and install the project with its dev extras (re-run when pyproject changes).
 $(STAMP): pyproject.toml
@@ -21,12 +21,35 @@ $(SERVE_STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[server]'
 	touch $(SERVE_STAMP)
 
+## The dashboard (frontend/dist, served by the backend): npm ci when the lockfile changes, a
+## build when a source does; the stamps keep both from rerunning otherwise.
+FRONTEND_DEPS := frontend/node_modules/.installed
+FRONTEND_STAMP := frontend/dist/.built
+FRONTEND_SOURCES := $(shell find frontend/src -type f 2>/dev/null) frontend/index.html \
+	frontend/openapi.json frontend/tsconfig.json frontend/vite.config.ts frontend/package.json
+
+$(FRONTEND_DEPS): frontend/package-lock.json frontend/package.json
+	cd frontend && npm ci --no-audit --no-fund --loglevel=error
+	touch $(FRONTEND_DEPS)
+
+$(FRONTEND_STAMP): $(FRONTEND_DEPS) $(FRONTEND_SOURCES)
+	cd frontend && npm run --silent build
+	touch $(FRONTEND_STAMP)
+
+frontend: $(FRONTEND_STAMP)
+
+## Debian's Chromium for the browser tests (Playwright drives it; no downloaded browser).
+chromium:
+	test -x /usr/bin/chromium || (apt-get update && apt-get install -y chromium)
+
 ## The experiment server on http://127.0.0.1:8000 with SQLite under ./data and a local worker.
-serve: $(SERVE_STAMP)
+serve: $(SERVE_STAMP) $(FRONTEND_STAMP)
 	$(BIN)/swarmdeck serve
 
-## The whole suite: lint, types, tests. Exits non-zero on any failure.
-test: $(STAMP) lint typecheck pytest
+## The whole suite: lint, types, tests. Exits non-zero on any failure. One torch thread per
+## process: the suite runs training subprocesses beside each other on 2 cores, where
+## multi-threaded torch slows down many-fold.
+test: $(STAMP) chromium frontend lint typecheck pytest
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -36,7 +59,7 @@ typecheck: $(STAMP)
 	$(BIN)/mypy
 
 pytest: $(STAMP)
-	$(BIN)/python -m pytest -q
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q
 
 ## Benchmarks (not tests): install the peers and print the figures.
 bench-env: $(STAMP)

@@ -14,6 +14,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from swarmdeck.algos import learner_config
+from swarmdeck.algos.configs import CmdMaddpgConfig
 from swarmdeck.config import field_types, parse_assignment
 from swarmdeck.env.config import EnvConfig, scenario_config
 from swarmdeck.evaluate import HEADLINE, evaluate, interval
@@ -78,7 +80,10 @@ def run_scenario(
                 algo="classical",
                 scenario=scenario,
                 seed=10_000 + seed,
-                overrides={**overrides, "full_information": full},
+                overrides={
+                    **{k: v for k, v in overrides.items() if k in EnvConfig.__dataclass_fields__},
+                    "full_information": full,
+                },
             )
             for seed in seeds
         ]
@@ -229,8 +234,14 @@ def write_report(
         "of the per-seed means, ± the 95 % interval over seeds. The classical planner is",
         "evaluated on the same evaluation seeds. Trajectory pictures: seed "
         f"{args.seeds[0]}'s policies from one initial condition (env seed 777).",
-        "What we tried, and how we read these results: [experiments.md](experiments.md).\n",
+        "What we tried, and how we read these results: [experiments.md](experiments.md).",
     ]
+    siblings = sorted(
+        q.name for q in path.parent.glob("results*.md") if q.resolve() != path.resolve()
+    )
+    if siblings:
+        lines.append("Other reports: " + ", ".join(f"[{n}]({n})" for n in siblings) + ".")
+    lines.append("")
     for scenario, rows in results.items():
         lines += [
             f"## {scenario}\n",
@@ -265,15 +276,20 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="an environment field for every method, the classical planner included",
+        help="an environment field (for every method, the classical planner included) or a "
+        "learner field (for the learners)",
     )
     args = parser.parse_args(argv)
     if args.episodes < 1 or args.eval_episodes < 1:
         raise ValueError("episodes: expected integer >= 1")
-    types = field_types(EnvConfig)
+    types = {**field_types(EnvConfig), **field_types(CmdMaddpgConfig)}
     overrides = dict(parse_assignment(pair, types) for pair in args.set)
+    env_fields = set(EnvConfig.__dataclass_fields__)
+    for method in args.methods:  # validate everything before hours of training
+        algo, extra = METHODS[method]
+        learner_config(algo, {**overrides, **extra})
     for scenario in args.scenarios:
-        scenario_config(scenario, **overrides)  # validate before hours of training
+        scenario_config(scenario, **{k: v for k, v in overrides.items() if k in env_fields})
     start = time.perf_counter()
     out, report = Path(args.out), Path(args.report)
     images_dir = report.parent / "img"
