@@ -691,9 +691,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         claimed = queue.claim(db, body.worker_id, settings.lease_s)
         if claimed is None:
             return ClaimOut(run=None)
-        with db.read() as session:
-            _publish_status(queue.get_run(session, claimed.id))
-        return ClaimOut(run=ClaimedRun(**claimed.__dict__))
+        _publish_status(claimed)
+        return ClaimOut(
+            run=ClaimedRun(
+                id=claimed.id,
+                attempt=claimed.attempt,
+                algo=claimed.algo,
+                scenario=claimed.scenario,
+                seed=claimed.seed,
+                config=claimed.config,
+                lease_s=settings.lease_s,
+                checkpoint_episode=claimed.checkpoint_episode,
+            )
+        )
 
     @app.post(
         "/api/worker/runs/{run_id}/heartbeat",

@@ -14,7 +14,6 @@ refused with :class:`StaleAttemptError`. Every transition is recorded as a :clas
 
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -55,20 +54,6 @@ class StaleAttemptError(ConflictError):
 
 class NotFoundError(Exception):
     """No such run (HTTP 404)."""
-
-
-@dataclass
-class Claimed:
-    """What a worker needs to start (or resume) a claimed run."""
-
-    id: int
-    attempt: int
-    algo: str
-    scenario: str
-    seed: int
-    config: dict[str, Any]
-    lease_s: float
-    checkpoint_episode: int | None
 
 
 def transition(session: Session, run: Run, to: RunStatus, reason: str, now: float) -> None:
@@ -161,7 +146,7 @@ def _discard_beyond_checkpoint(session: Session, run: Run) -> None:
     run.episodes_done = start
 
 
-def claim(db: Database, worker_id: str, lease_s: float, now: float | None = None) -> Claimed | None:
+def claim(db: Database, worker_id: str, lease_s: float, now: float | None = None) -> Run | None:
     """Atomically take the oldest queued run for ``worker_id``, or None."""
     now = time.time() if now is None else now
     with db.write() as session:
@@ -177,16 +162,7 @@ def claim(db: Database, worker_id: str, lease_s: float, now: float | None = None
         run.lease_expires_at = now + lease_s
         run.started_at = run.started_at or now
         _discard_beyond_checkpoint(session, run)
-        return Claimed(
-            id=run.id,
-            attempt=run.attempt,
-            algo=run.algo,
-            scenario=run.scenario,
-            seed=run.seed,
-            config=dict(run.config),
-            lease_s=lease_s,
-            checkpoint_episode=run.checkpoint_episode,
-        )
+        return run
 
 
 def _current(session: Session, run_id: int, attempt: int) -> Run:

@@ -16,6 +16,7 @@ import asyncio
 import ipaddress
 import os
 import signal
+import socket
 import sys
 
 import viser
@@ -57,6 +58,16 @@ def _is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+def _bind_error(host: str) -> str | None:
+    """Why viser could not listen on ``host`` (it would retry port after port, then hang)."""
+    try:
+        family = socket.getaddrinfo(host, None, type=socket.SOCK_STREAM)[0][0]
+        with socket.create_server((host, 0), family=family):
+            return None
+    except OSError as error:
+        return f"--host {host}: cannot listen there ({error})"
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -110,6 +121,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: {error}", file=sys.stderr)
         api.close()
         return 1
+    bind_error = _bind_error(args.host)
+    if bind_error is not None:
+        print(f"{PROG}: {bind_error}", file=sys.stderr)
+        api.close()
+        return 2
     if not _is_loopback(args.host):
         print(
             f"{PROG}: warning: viser serves {args.host} with no login: anyone who reaches "
