@@ -103,8 +103,17 @@ def curves(folder: Path, metric: str, window: int) -> list[float]:
     return out
 
 
+def image_tag(scenario: str, report: Path) -> str:
+    """The pictures' name stem: the scenario, set apart by the report's name unless it is
+    results.md, so that two reports never overwrite each other's pictures."""
+    suffix = report.stem.removeprefix("results").lstrip("-")
+    if not suffix:
+        return scenario
+    return suffix if suffix.startswith(scenario) else f"{suffix}-{scenario}"
+
+
 def plot_scenario(
-    scenario: str, seeds: list[int], out: Path, images: Path, methods: list[str]
+    scenario: str, seeds: list[int], out: Path, images: Path, methods: list[str], report: Path
 ) -> list[Path]:
     """Figs. 4-6 analogues: TEC and global reward against episodes, mean and seed band."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -129,7 +138,7 @@ def plot_scenario(
         ax.set_title(f"{scenario}: {label}, mean and min-max over {len(seeds)} seeds")
         ax.legend()
         fig.tight_layout()
-        path = images / f"{scenario}-{metric}.png"
+        path = images / f"{image_tag(scenario, report)}-{metric}.png"
         fig.savefig(path, dpi=110)
         written.append(path)
     return written
@@ -146,7 +155,7 @@ def _acting(learner: Any) -> Any:
 
 
 def plot_trajectories(
-    scenario: str, seed: int, out: Path, images: Path, methods: list[str]
+    scenario: str, seed: int, out: Path, images: Path, methods: list[str], report: Path
 ) -> list[Path]:
     """Fig. 7 analogue: every method flies one episode from the same initial condition."""
     from swarmdeck.algos.classical import ClassicalPlanner
@@ -167,7 +176,7 @@ def plot_trajectories(
             policy = _acting(learner)
 
         frames = record_episode(env, policy)
-        path = images / f"{scenario}-trajectories-{method}.png"
+        path = images / f"{image_tag(scenario, report)}-trajectories-{method}.png"
         render_frames(frames, env.config, path, title=f"{scenario}, {method}: one episode")
         written.append(path)
     return written
@@ -299,9 +308,11 @@ def main(argv: list[str] | None = None) -> int:
         results[scenario] = run_scenario(
             scenario, args.seeds, args.episodes, args.eval_episodes, out, overrides, args.methods
         )
-        images[scenario] = plot_scenario(scenario, args.seeds, out, images_dir, args.methods)
+        images[scenario] = plot_scenario(
+            scenario, args.seeds, out, images_dir, args.methods, report
+        )
         images[scenario] += plot_trajectories(
-            scenario, args.seeds[0], out, images_dir, args.methods
+            scenario, args.seeds[0], out, images_dir, args.methods, report
         )
     command = "swarmdeck reproduce " + " ".join(
         [
