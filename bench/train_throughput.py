@@ -114,6 +114,9 @@ class Clock:
     def should_stop(self) -> bool:
         return False
 
+    def resumed(self, episode: int) -> None:
+        pass
+
 
 def trainer_slice(algo: str, warmup: int, episodes: int, full_checkpoint: bool) -> dict[str, Any]:
     """Train ``warmup + episodes`` episodes with the default config; time the last ``episodes``.

@@ -49,6 +49,7 @@ def run_scenario(
     out: Path,
     overrides: dict[str, Any],
     methods: list[str],
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Train and evaluate every method on one scenario; returns the rows of its table."""
     rows: dict[str, Any] = {}
@@ -66,7 +67,7 @@ def run_scenario(
             )
             reporter = FileReporter(folder, episodes, quiet=True)
             try:
-                summary = train(spec, reporter)
+                summary = train(spec, reporter, resume=resume)
             finally:
                 reporter.close()
             walls.append(summary["wall_s"])
@@ -278,6 +279,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="runs/reproduce")
     parser.add_argument("--report", default="docs/results.md")
     parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue each run from its checkpoint under --out (finished runs are kept)",
+    )
+    parser.add_argument(
         "--methods", nargs="+", choices=list(METHODS), default=list(METHODS), metavar="METHOD"
     )
     parser.add_argument(
@@ -306,7 +312,14 @@ def main(argv: list[str] | None = None) -> int:
     results, images = {}, {}
     for scenario in args.scenarios:
         results[scenario] = run_scenario(
-            scenario, args.seeds, args.episodes, args.eval_episodes, out, overrides, args.methods
+            scenario,
+            args.seeds,
+            args.episodes,
+            args.eval_episodes,
+            out,
+            overrides,
+            args.methods,
+            args.resume,
         )
         images[scenario] = plot_scenario(
             scenario, args.seeds, out, images_dir, args.methods, report

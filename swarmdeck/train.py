@@ -38,6 +38,10 @@ class Reporter(Protocol):
     def should_stop(self) -> bool:
         """True when the run has been cancelled."""
 
+    def resumed(self, episode: int) -> None:
+        """The run continues from a checkpoint after ``episode`` episodes: whatever was
+        reported past it (by the interrupted run) is reported again from here."""
+
 
 @dataclass
 class TrainSpec:
@@ -88,6 +92,21 @@ class FileReporter:
     def should_stop(self) -> bool:
         return False
 
+    def resumed(self, episode: int) -> None:
+        """Drop the lines past the checkpoint, which the resumed run writes again."""
+        for handle in (self.metrics, self.trajectories):
+            handle.flush()
+            path = Path(handle.name)
+            kept = [
+                line
+                for line in path.read_text().splitlines(keepends=True)
+                if json.loads(line)["episode"] < episode
+            ]
+            handle.seek(0)
+            handle.truncate()
+            handle.writelines(kept)
+            handle.flush()
+
     def close(self) -> None:
         if not self.quiet:
             print()
@@ -130,6 +149,7 @@ def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str
     learner.begin(env.n_envs)
     if resume and (spec.out / CHECKPOINT).exists():
         episodes, transitions, elapsed = load_checkpoint(spec.out / CHECKPOINT, learner, env)
+        reporter.resumed(episodes)
     next_checkpoint = (episodes // c.checkpoint_every + 1) * c.checkpoint_every
     recording: list[dict[str, Any]] | None = None
     started = time.perf_counter() - elapsed

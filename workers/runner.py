@@ -91,6 +91,10 @@ class PipeReporter:
             shutil.copyfile(path, frozen)
         self.events.emit(CheckpointEvent(episode, frozen))
 
+    def resumed(self, episode: int) -> None:
+        """Nothing to do: the backend already dropped what the dead attempt sent past the
+        checkpoint when this attempt claimed the run."""
+
     def should_stop(self) -> bool:
         return self.stop.is_set()
 

@@ -428,14 +428,19 @@ class Viewer:
         """Stream the shown run; start over on the new run when the selector switches."""
         assert self._switched is not None
         while True:
-            stream = asyncio.create_task(self._stream(self.run_id))
-            switched = asyncio.create_task(self._switched.wait())
-            await asyncio.wait({stream, switched}, return_when=asyncio.FIRST_COMPLETED)
+            tasks = (
+                asyncio.create_task(self._stream(self.run_id)),
+                asyncio.create_task(self._switched.wait()),
+            )
+            try:
+                await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            finally:  # a switch, or this task cancelled: end both
+                for task in tasks:
+                    task.cancel()
+                for task in tasks:
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await task
             self._switched.clear()
-            for task in (stream, switched):
-                task.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await task
 
     async def serve(self, stop: asyncio.Event) -> None:
         """Play and follow live until ``stop`` is set."""

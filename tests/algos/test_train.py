@@ -51,6 +51,9 @@ class Recorder:
     def should_stop(self) -> bool:
         return self.stop_after is not None and len(self.episodes) >= self.stop_after
 
+    def resumed(self, episode: int) -> None:
+        assert episode == self.first_index
+
 
 def tiny(algo: str, out: Path, episodes: int = 24, **extra: Any) -> TrainSpec:
     overrides = {
@@ -118,6 +121,27 @@ def test_resumed_run_equals_an_uninterrupted_one(algo: str, tmp_path: Path) -> N
     assert len(split) == len(whole.episodes) == 32
     for a, b in zip(whole.episodes, split, strict=True):
         assert [a.get(k) for k in keys] == pytest.approx([b.get(k) for k in keys], rel=1e-5)
+
+
+def test_a_resumed_command_line_run_writes_each_episode_once(tmp_path: Path) -> None:
+    from swarmdeck.train import FileReporter
+
+    spec = tiny("maddpg", tmp_path, episodes=16)  # checkpoints every 8 episodes
+    first = FileReporter(tmp_path, 16, quiet=True)
+    train(spec, first)
+    first.close()
+    lines = (tmp_path / "metrics.jsonl").read_text().splitlines()
+    # As if the run had died after episode 12: its lines past the checkpoint at 16 remain.
+    with (tmp_path / "metrics.jsonl").open("a") as out:
+        out.writelines(line + "\n" for line in lines[8:12])
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    state["episodes"] = 8  # pretend the last checkpoint was the one at 8
+    torch.save(state, tmp_path / "checkpoint.pt")
+    again = FileReporter(tmp_path, 16, quiet=True)
+    train(spec, again, resume=True)
+    again.close()
+    episodes = [json.loads(line)["episode"] for line in (tmp_path / "metrics.jsonl").open()]
+    assert episodes == list(range(16))
 
 
 def test_checkpoint_round_trip_restores_the_policy(tmp_path: Path) -> None:
