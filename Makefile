@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-dev
 
-.PHONY: test lint typecheck pytest bench-env bench-train docs clean frontend chromium
+.PHONY: test serve lint typecheck pytest bench-env bench-train docs clean frontend chromium
 
 # Create the virtualenv and install the project with its dev extras (re-run when pyproject changes).
 $(STAMP): pyproject.toml
