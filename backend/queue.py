@@ -19,7 +19,6 @@ from typing import Any
 
 from sqlalchemy import delete, func, select
 from sqlalchemy.dialects.postgresql import insert as pg_insert
-from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
 from db.engine import Database
@@ -193,6 +192,23 @@ def _finite_or_none(value: Any) -> float | None:
     return number if math.isfinite(number) else None
 
 
+def _insert_points(session: Session, sqlite: bool, rows: list[dict[str, Any]]) -> int:
+    """Insert points, skipping keys already stored; returns how many were new.
+
+    SQLite: one ``INSERT OR IGNORE`` executemany on the driver (its rowcount is the rows
+    inserted), several times faster than compiling the ORM insert. PostgreSQL: an
+    executemany that SQLAlchemy batches into multi-row INSERTs, with RETURNING to count.
+    """
+    if sqlite:
+        result = session.connection().exec_driver_sql(
+            "INSERT OR IGNORE INTO metric_points (run_id, series, step, value) VALUES (?, ?, ?, ?)",
+            [(r["run_id"], r["series"], r["step"], r["value"]) for r in rows],
+        )
+        return int(result.rowcount)
+    statement = pg_insert(MetricPoint).on_conflict_do_nothing().returning(MetricPoint.step)
+    return len(session.execute(statement, rows).all())
+
+
 def report(
     db: Database,
     run_id: int,
@@ -216,16 +232,7 @@ def report(
         run = _current(session, run_id, attempt)
         stored = 0
         if rows:
-            insert = sqlite_insert if db.is_sqlite else pg_insert
-            for start in range(0, len(rows), 5_000):
-                chunk = rows[start : start + 5_000]
-                statement = (
-                    insert(MetricPoint)
-                    .values(chunk)
-                    .on_conflict_do_nothing()
-                    .returning(MetricPoint.step)
-                )
-                stored += len(session.execute(statement).all())
+            stored = _insert_points(session, db.is_sqlite, rows)
         for episode, episode_frames in frames:
             exists = session.scalar(
                 select(func.count())
