@@ -51,6 +51,7 @@ from backend.schemas import (
     ClaimedRun,
     ClaimIn,
     ClaimOut,
+    ConfigSchemas,
     EventOut,
     ExperimentCreate,
     ExperimentOut,
@@ -71,6 +72,7 @@ from backend.schemas import (
     ShareOut,
     TrajectoriesOut,
     TrajectoryOut,
+    WhoAmI,
 )
 from backend.settings import Settings
 from db import Database, default_url, upgrade
@@ -276,16 +278,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             version=swarmdeck.__version__,
         )
 
-    @app.get("/api/schema", tags=["meta"], responses=ERRORS)
-    def config_schema(_: Reader) -> dict[str, Any]:
+    @app.get("/api/schema", response_model=ConfigSchemas, tags=["meta"], responses=ERRORS)
+    def config_schema(_: Reader) -> ConfigSchemas:
         """JSON schemas of every algorithm's and the environment's config fields, and the
         named scenarios: what the launch form is generated from."""
-        return schemas()
+        return ConfigSchemas(**schemas())
 
-    @app.get("/api/whoami", tags=["meta"], responses=ERRORS)
-    def whoami(who: Who) -> dict[str, Any]:
+    @app.get("/api/whoami", response_model=WhoAmI, tags=["meta"], responses=ERRORS)
+    def whoami(who: Who) -> WhoAmI:
         """What this token may do: ``user`` (read, write), ``share`` (read one experiment)."""
-        return {"kind": who.kind, "experiment_id": who.experiment_id, "can_write": who.can_write}
+        return WhoAmI(kind=who.kind, experiment_id=who.experiment_id, can_write=who.can_write)
 
     # ---------------------------------------------------------------------- runs
     def _new_run(

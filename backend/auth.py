@@ -11,6 +11,7 @@ import secrets
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 from sqlalchemy import select
 
@@ -32,7 +33,7 @@ def digest(token: str) -> str:
 class Principal:
     """``kind`` is user, worker or share; a share principal reads one experiment only."""
 
-    kind: str
+    kind: Literal["user", "worker", "share"]
     experiment_id: int | None = None
 
     @property
@@ -48,7 +49,7 @@ def resolve(db: Database, token: str) -> Principal | None:
             select(ApiToken).where(ApiToken.token_hash == hashed, ApiToken.revoked.is_(False))
         ).first()
         if api is not None:
-            return Principal(api.kind.value)
+            return Principal("user" if api.kind is TokenKind.user else "worker")
         share = session.scalars(
             select(ShareLink).where(ShareLink.token_hash == hashed, ShareLink.revoked.is_(False))
         ).first()

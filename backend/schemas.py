@@ -192,6 +192,22 @@ class TrajectoriesOut(BaseModel):
     trajectories: list[TrajectoryOut]
 
 
+class WhoAmI(BaseModel):
+    kind: Literal["user", "worker", "share"] = Field(
+        description="user: the admin token; worker: a worker token; share: a share link"
+    )
+    experiment_id: int | None = Field(description="The one experiment a share token reads")
+    can_write: bool
+
+
+class ConfigSchemas(BaseModel):
+    algos: dict[str, dict[str, Any]] = Field(description="JSON schema of each algorithm's config")
+    env: dict[str, Any] = Field(description="JSON schema of the environment's config")
+    scenarios: dict[str, dict[str, int]] = Field(
+        description="Named scenarios: their n_uavs, n_targets, n_threats"
+    )
+
+
 class Health(BaseModel):
     status: Literal["ok"]
     database: str

@@ -457,6 +457,34 @@ export interface components {
             /** Seed */
             seed: number;
         };
+        /** ConfigSchemas */
+        ConfigSchemas: {
+            /**
+             * Algos
+             * @description JSON schema of each algorithm's config
+             */
+            algos: {
+                [key: string]: {
+                    [key: string]: unknown;
+                };
+            };
+            /**
+             * Env
+             * @description JSON schema of the environment's config
+             */
+            env: {
+                [key: string]: unknown;
+            };
+            /**
+             * Scenarios
+             * @description Named scenarios: their n_uavs, n_targets, n_threats
+             */
+            scenarios: {
+                [key: string]: {
+                    [key: string]: number;
+                };
+            };
+        };
         /** EventOut */
         EventOut: {
             /** At */
@@ -904,6 +932,22 @@ export interface components {
             msg: string;
             /** Error Type */
             type: string;
+        };
+        /** WhoAmI */
+        WhoAmI: {
+            /** Can Write */
+            can_write: boolean;
+            /**
+             * Experiment Id
+             * @description The one experiment a share token reads
+             */
+            experiment_id: number | null;
+            /**
+             * Kind
+             * @description user: the admin token; worker: a worker token; share: a share link
+             * @enum {string}
+             */
+            kind: "user" | "worker" | "share";
         };
     };
     responses: never;
@@ -2090,9 +2134,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ConfigSchemas"];
                 };
             };
             /** @description Missing or unknown token */
@@ -2154,9 +2196,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["WhoAmI"];
                 };
             };
             /** @description Missing or unknown token */
