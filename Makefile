@@ -38,9 +38,11 @@ $(FRONTEND_STAMP): $(FRONTEND_DEPS) $(FRONTEND_SOURCES)
 
 frontend: $(FRONTEND_STAMP)
 
-## Debian's Chromium for the browser tests (Playwright drives it; no downloaded browser).
+## Debian's Chromium for the browser tests (Playwright drives it; no downloaded browser), and
+## Debian's docker-compose, whose parser validates docker-compose.yml (no engine is needed).
 chromium:
 	test -x /usr/bin/chromium || (apt-get update && apt-get install -y chromium)
+	test -x /usr/bin/docker-compose || (apt-get update && apt-get install -y docker-compose)
 
 ## The experiment server on http://127.0.0.1:8000 with SQLite under ./data and a local worker.
 serve: $(SERVE_STAMP) $(FRONTEND_STAMP)

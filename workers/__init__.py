@@ -1,10 +1,14 @@
 """The worker agent: claims queued runs from the backend and trains them.
 
     python -m workers --api http://127.0.0.1:8000 --token T [--slots N] [--data DIR]
+    python -m workers --api http://HOST:8000 --token T --ray HOST:6379
 
 - ``agent``       the claim loop and its slots (one run per slot).
 - ``supervisor``  one claimed run from claim to finish: heartbeats, events, outbox, outcome.
-- ``executor``    where a run's training process lives (a local subprocess; Ray later).
+- ``executor``    where a run's training process lives (a local subprocess).
+- ``ray_executor`` with ``--ray``: each claimed run as a Ray task, watched and cancelled from
+  the agent (imports Ray; nothing else here does).
+- ``ray_task``    the Ray task on its node: the same supervisor, with a local executor.
 - ``runner``      the training process itself (``python -m workers.runner SPEC.json``).
 - ``outbox``      the ordered, batched, retried queue of what a run still has to send.
 - ``api``         the backend's worker endpoints over HTTP (httpx).

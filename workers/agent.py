@@ -2,9 +2,14 @@
 
 The claim loop asks the backend for a run whenever a slot is free, backing off (up to
 ``idle_max_s``) while nothing is queued or the backend is unreachable, and keeps trying through
-backend restarts. Each claimed run gets a ``RunSupervisor`` (workers.supervisor) that trains it
-in its own process. ``stop()`` ends the loop: every supervisor stops its training, delivers
-what it can for a while, and finishes its run failed-retryable so the backend re-queues it.
+backend restarts. Each claimed run gets a handle that sees it through to its finish:
+
+- ``Agent`` (the default): a ``RunSupervisor`` (workers.supervisor) that trains it in its own
+  process on this machine;
+- ``RayAgent`` (workers.ray_executor): a Ray task on a cluster node, watched from here.
+
+``stop()`` ends the loop: every run stops its training, delivers what it can for a while, and
+finishes failed-retryable so the backend re-queues it.
 """
 
 import logging
@@ -14,6 +19,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Generic, Protocol, TypeVar
 
 from workers.api import ApiError, Backoff, ClaimedRun, TokenRefusedError, WorkerApi
 from workers.executor import Executor, LocalExecutor
@@ -42,25 +48,47 @@ def default_worker_id() -> str:
     return f"{socket.gethostname()}-{os.getpid()}"
 
 
-class Agent:
-    """Claims and supervises runs until ``stop()``."""
+class RunHandle(Protocol):
+    """What the claim loop needs of the thing that sees one claimed run through."""
 
-    def __init__(
-        self, api: WorkerApi, options: AgentOptions, executor: Executor | None = None
-    ) -> None:
+    run: ClaimedRun
+
+    def start(self) -> None:
+        """Starts supervising in its own thread; ``on_exit`` is called once it has ended."""
+
+    def join(self, timeout: float | None = None) -> None:
+        """Waits for the end of supervision, at most ``timeout`` seconds."""
+
+    def request_shutdown(self) -> None:
+        """The worker is stopping: end training, deliver for a while, finish retryable."""
+
+    def kill_now(self) -> None:
+        """The worker must stop now: stop training at once and stop delivering."""
+
+
+H = TypeVar("H", bound=RunHandle)
+
+
+class ClaimLoop(Generic[H]):
+    """Claims runs while a slot is free and gives each to ``supervise`` until ``stop()``."""
+
+    def __init__(self, api: WorkerApi, options: AgentOptions) -> None:
         if options.slots < 1:
             raise ValueError(f"slots: expected integer >= 1, got {options.slots}")
         self.api = api
         self.options = options
-        self.executor = executor or LocalExecutor()
-        self.supervisors: dict[tuple[int, int], RunSupervisor] = {}
+        self.supervisors: dict[tuple[int, int], H] = {}
         """By (run id, attempt)."""
         self.lock = threading.Lock()
         self.wake = threading.Event()
         self.stopping = threading.Event()
         self.killed_at: float | None = None
 
-    def active(self) -> list[RunSupervisor]:
+    def supervise(self, run: ClaimedRun) -> H:
+        """A new, not yet started handle for ``run`` that calls ``self._ended`` at its end."""
+        raise NotImplementedError
+
+    def active(self) -> list[H]:
         """The supervisors of the runs in progress."""
         with self.lock:
             return list(self.supervisors.values())
@@ -118,16 +146,14 @@ class Agent:
             run.scenario,
             run.seed,
         )
-        supervisor = RunSupervisor(
-            self.api, self.executor, run, self.options.data_dir, self.options.run, self._ended
-        )
+        supervisor = self.supervise(run)
         with self.lock:
             self.supervisors[(run.id, run.attempt)] = supervisor
         if self.stopping.is_set():
             supervisor.request_shutdown()
         supervisor.start()
 
-    def _ended(self, supervisor: RunSupervisor) -> None:
+    def _ended(self, supervisor: H) -> None:
         with self.lock:
             self.supervisors.pop((supervisor.run.id, supervisor.run.attempt), None)
         self.wake.set()
@@ -144,3 +170,18 @@ class Agent:
             if self.killed_at is not None and time.monotonic() - self.killed_at > 2.0:
                 log.warning("leaving %d run(s) to the backend's lease sweeper", len(supervisors))
                 return
+
+
+class Agent(ClaimLoop[RunSupervisor]):
+    """Claims runs and trains each in a local subprocess (``executor``) until ``stop()``."""
+
+    def __init__(
+        self, api: WorkerApi, options: AgentOptions, executor: Executor | None = None
+    ) -> None:
+        super().__init__(api, options)
+        self.executor = executor or LocalExecutor()
+
+    def supervise(self, run: ClaimedRun) -> RunSupervisor:
+        return RunSupervisor(
+            self.api, self.executor, run, self.options.data_dir, self.options.run, self._ended
+        )

@@ -1,11 +1,17 @@
 """``python -m workers`` (or ``swarmdeck worker``): start a worker agent.
 
     python -m workers --api http://127.0.0.1:8000 --token T [--slots N] [--data DIR]
+    python -m workers --api http://HOST:8000 --token T --ray HOST:6379 [--slots N]
 
 The token may come from SWARMDECK_WORKER_TOKEN instead of --token. The first claim checks the
 URL and the token: an unreachable backend (after --connect-timeout seconds of tries) or a
 refused token ends the command with an error that says which. After that the agent rides out
 backend restarts. SIGINT/SIGTERM stop it cleanly (a second one kills its runs at once).
+
+With ``--ray ADDRESS`` (or ``--ray`` alone and RAY_ADDRESS set) each claimed run becomes a Ray
+task on that cluster (workers.ray_executor); --slots then defaults to the cluster's CPU count,
+and each run's torch threads follow its Ray CPUs instead of --threads. The cluster must be
+reachable within --connect-timeout seconds.
 """
 
 import argparse
@@ -17,8 +23,9 @@ import threading
 import time
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
-from workers.agent import Agent, AgentOptions, default_worker_id
+from workers.agent import Agent, AgentOptions, ClaimLoop, default_worker_id
 from workers.api import (
     Backoff,
     ClaimedRun,
@@ -30,6 +37,8 @@ from workers.api import (
 from workers.supervisor import RunOptions
 
 TOKEN_VARIABLE = "SWARMDECK_WORKER_TOKEN"
+RAY_VARIABLE = "RAY_ADDRESS"
+RAY_FROM_ENVIRONMENT = ""
 
 log = logging.getLogger("workers")
 
@@ -51,7 +60,18 @@ def parser() -> argparse.ArgumentParser:
         "--api", required=True, help="the backend's base URL, e.g. http://127.0.0.1:8000"
     )
     p.add_argument("--token", help=f"the worker token (default: ${TOKEN_VARIABLE})")
-    p.add_argument("--slots", type=int, default=1, help="runs trained at once (default 1)")
+    p.add_argument(
+        "--slots",
+        type=int,
+        help="runs trained at once (default 1; with --ray, the cluster's CPU count)",
+    )
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const=RAY_FROM_ENVIRONMENT,
+        metavar="ADDRESS",
+        help=f"train each run as a task on this Ray cluster (alone: ${RAY_VARIABLE})",
+    )
     p.add_argument("--data", default="data/worker", help="run folders (default ./data/worker)")
     p.add_argument("--worker-id", help="name in the backend's records (default host-pid)")
     p.add_argument(
@@ -69,7 +89,8 @@ def parser() -> argparse.ArgumentParser:
         "--connect-timeout",
         type=float,
         default=30.0,
-        help="seconds to keep trying the first contact with the backend (default 30)",
+        help="seconds to keep trying the first contact with the backend, and with the Ray "
+        "cluster under --ray (default 30)",
     )
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return p
@@ -123,14 +144,24 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    if args.slots < 1:
+    if args.slots is not None and args.slots < 1:
         print(f"workers: error: --slots must be >= 1, got {args.slots}", file=sys.stderr)
         return 2
+    ray_address: str | None = None
+    slots = args.slots or 1
+    if args.ray is not None:
+        try:
+            ray_address, cluster_slots = connect_ray(args.ray, args.connect_timeout)
+        except StartupError as err:
+            print(f"workers: error: {err}", file=sys.stderr)
+            return err.code
+        slots = args.slots or cluster_slots
+        warm_up_ray(min(slots, cluster_slots))
     threads = args.threads
-    if threads is None and args.slots > 1:
-        threads = max(1, (os.cpu_count() or 1) // args.slots)
+    if threads is None and slots > 1:
+        threads = max(1, (os.cpu_count() or 1) // slots)
     options = AgentOptions(
-        slots=args.slots,
+        slots=slots,
         data_dir=Path(args.data),
         run=RunOptions(grace_s=args.grace, torch_threads=threads),
     )
@@ -144,7 +175,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         api.close()
         return 130
-    agent = Agent(api, options)
+    agent: ClaimLoop[Any]
+    if ray_address is not None:
+        from workers.ray_executor import RayAgent, RayOptions
+
+        agent = RayAgent(api, token, options, RayOptions(ray_address, args.log_level))
+    else:
+        agent = Agent(api, options)
     signals_seen = 0
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -159,10 +196,11 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     log.info(
-        "worker %s on %s with %d slot(s), data in %s",
+        "worker %s on %s with %d slot(s)%s, data in %s",
         api.worker_id,
         api.base_url,
-        args.slots,
+        slots,
+        "" if ray_address is None else f" on the Ray cluster at {ray_address}",
         args.data,
     )
     # The claim loop runs in a thread and the main thread only joins it, so the signal handler
@@ -175,7 +213,42 @@ def main(argv: list[str] | None = None) -> int:
             loop.join(0.5)
     finally:
         api.close()
+        if ray_address is not None:
+            import ray
+
+            ray.shutdown()
     return codes[0] if codes else 1
+
+
+def warm_up_ray(count: int) -> None:
+    """Starts Ray worker processes before the first claim (workers.ray_executor)."""
+    from workers import ray_executor
+
+    started = time.monotonic()
+    warmed = ray_executor.warm_up_workers(count)
+    log.info("warmed up %d Ray worker process(es) in %.1fs", warmed, time.monotonic() - started)
+
+
+def connect_ray(address: str, connect_timeout_s: float) -> tuple[str, int]:
+    """Connects to the Ray cluster; returns its address and the default slots (StartupError)."""
+    address = address or os.environ.get(RAY_VARIABLE, "")
+    if not address:
+        raise StartupError(f"no Ray address: pass --ray ADDRESS or set ${RAY_VARIABLE}", 2)
+    try:
+        from workers import ray_executor
+    except ImportError as err:
+        raise StartupError(
+            f"--ray needs Ray installed ({err}); install the extra: pip install 'swarmdeck[ray]'",
+            2,
+        ) from err
+    try:
+        resources = ray_executor.connect(address, connect_timeout_s)
+    except Exception as err:
+        raise StartupError(f"cannot connect to the Ray cluster at {address}: {err}", 1) from err
+    log.info(
+        "connected to the Ray cluster at %s: %s", address, ray_executor.describe_cluster(resources)
+    )
+    return address, ray_executor.default_slots(resources)
 
 
 def signal_name(signum: int) -> str:

@@ -2,9 +2,9 @@
 
 A supervisor needs five things of a run's process: start it from a spec file, read its event
 lines, poll/wait for its exit code, stop it (politely, then not), and the end of its stderr.
-``LocalExecutor`` runs ``python -m workers.runner`` as a subprocess of this worker; a Ray
-executor (design §4, scale-out) would implement the same two protocols with a Ray task whose
-events come back through a queue actor.
+``LocalExecutor`` runs ``python -m workers.runner`` as a subprocess of this worker. On Ray
+(workers.ray_executor) the seam sits one level up: the whole supervisor runs inside a Ray task
+on its node (workers.ray_task), with a ``LocalExecutor`` there, so events never cross Ray.
 """
 
 import os
