@@ -108,6 +108,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     db = Database(settings.database_url or default_url(settings.data_dir))
     upgrade(db)
     tokens = auth.ensure_tokens(db, settings.data_dir, settings.user_token, settings.worker_token)
+    # A restart must not cost the runs whose workers kept retrying: fresh leases for them,
+    # and uploads that the last process was receiving when it died are discarded.
+    queue.extend_leases(db, settings.lease_s)
+    for partial in (settings.data_dir / "checkpoints" / "incoming").glob("*.partial"):
+        partial.unlink(missing_ok=True)
     hub = Hub()
     limiter = FailureLimiter(settings.max_token_failures, 60.0)
     sockets_per_token: dict[str, int] = {}
@@ -729,26 +734,32 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         """A batch of metric points and trajectory frames; re-sending a batch is harmless."""
         points = [(p.step, p.values) for p in body.points]
         frames = [(f.episode, f.frames) for f in body.frames]
-        stored, new = queue.report(db, run_id, body.attempt, points, frames, settings.lease_s)
-        with db.read() as session:
-            run = queue.get_run(session, run_id)
-        topics = run_topics(run_id, run.experiment_id)
-        if new:
-            hub.publish(
-                topics,
-                {
-                    "type": "points",
-                    "run_id": run_id,
-                    "points": new,
-                    "episodes_done": run.episodes_done,
-                },
-            )
-        for episode, episode_frames in frames:
-            hub.publish(
-                topics,
-                {"type": "frames", "run_id": run_id, "episode": episode, "frames": episode_frames},
-            )
-        return ReportOut(stored=stored)
+        stored = queue.report(db, run_id, body.attempt, points, frames, settings.lease_s)
+        if stored.points or stored.frames:
+            with db.read() as session:
+                run = queue.get_run(session, run_id)
+            topics = run_topics(run_id, run.experiment_id)
+            if stored.points:
+                hub.publish(
+                    topics,
+                    {
+                        "type": "points",
+                        "run_id": run_id,
+                        "points": stored.points,
+                        "episodes_done": run.episodes_done,
+                    },
+                )
+            for episode, episode_frames in stored.frames:
+                hub.publish(
+                    topics,
+                    {
+                        "type": "frames",
+                        "run_id": run_id,
+                        "episode": episode,
+                        "frames": episode_frames,
+                    },
+                )
+        return ReportOut(stored=stored.count)
 
     @app.put(
         "/api/worker/runs/{run_id}/checkpoint",

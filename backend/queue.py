@@ -14,10 +14,11 @@ refused with :class:`StaleAttemptError`. Every transition is recorded as a :clas
 
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import delete, func, select
+from sqlalchemy import delete, select
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.orm import Session
 
@@ -209,6 +210,16 @@ def _insert_points(session: Session, sqlite: bool, rows: list[dict[str, Any]]) -
     return len(session.execute(statement, rows).all())
 
 
+@dataclass
+class Stored:
+    """What a report added: the count of new points, and the new points and frames to push
+    to live viewers (a re-sent batch adds, and pushes, nothing)."""
+
+    count: int
+    points: list[dict[str, Any]]
+    frames: list[tuple[int, list[Any]]]
+
+
 def report(
     db: Database,
     run_id: int,
@@ -216,39 +227,57 @@ def report(
     points: list[tuple[int, dict[str, float | None]]],
     frames: list[tuple[int, list[Any]]],
     lease_s: float,
-) -> tuple[int, list[dict[str, Any]]]:
-    """Store a batch of points and frames; returns (points stored, the new points).
+) -> Stored:
+    """Store a batch of points and frames, skipping what is already stored.
 
     A point already stored (same run, series, step) is left as it is, so a batch re-sent
-    after a lost acknowledgement stores nothing twice.
+    after a lost acknowledgement stores nothing twice, and nothing is pushed live twice.
     """
     now = time.time()
-    rows = [
-        {"run_id": run_id, "series": series, "step": step, "value": _finite_or_none(value)}
-        for step, values in points
-        for series, value in values.items()
-    ]
     with db.write() as session:
         run = _current(session, run_id, attempt)
-        stored = 0
-        if rows:
-            stored = _insert_points(session, db.is_sqlite, rows)
-        for episode, episode_frames in frames:
-            exists = session.scalar(
-                select(func.count())
-                .select_from(TrajectoryFrame)
-                .where(TrajectoryFrame.run_id == run_id, TrajectoryFrame.episode == episode)
-            )
-            if not exists:
-                session.add(
-                    TrajectoryFrame(
-                        run_id=run_id,
-                        episode=episode,
-                        attempt=attempt,
-                        frames=episode_frames,
-                        created_at=now,
+        seen: set[tuple[str, int]] = set()
+        if points:
+            steps = [step for step, _ in points]
+            seen = set(
+                session.execute(
+                    select(MetricPoint.series, MetricPoint.step).where(
+                        MetricPoint.run_id == run_id,
+                        MetricPoint.step >= min(steps),
+                        MetricPoint.step <= max(steps),
                     )
+                ).tuples()
+            )
+        fresh: dict[int, dict[str, float | None]] = {}
+        for step, values in points:
+            for series, value in values.items():
+                if (series, step) not in seen:
+                    fresh.setdefault(step, {})[series] = _finite_or_none(value)
+        rows = [
+            {"run_id": run_id, "series": series, "step": step, "value": value}
+            for step, values in fresh.items()
+            for series, value in values.items()
+        ]
+        count = _insert_points(session, db.is_sqlite, rows) if rows else 0
+        episodes = [episode for episode, _ in frames]
+        stored_episodes = set(
+            session.scalars(
+                select(TrajectoryFrame.episode).where(
+                    TrajectoryFrame.run_id == run_id, TrajectoryFrame.episode.in_(episodes)
                 )
+            )
+        )
+        new_frames = [(e, f) for e, f in frames if e not in stored_episodes]
+        for episode, episode_frames in new_frames:
+            session.add(
+                TrajectoryFrame(
+                    run_id=run_id,
+                    episode=episode,
+                    attempt=attempt,
+                    frames=episode_frames,
+                    created_at=now,
+                )
+            )
         if points:
             last_step, last_values = max(points, key=lambda p: p[0])
             if last_step + 1 >= run.episodes_done:
@@ -256,8 +285,19 @@ def report(
                 run.latest = {k: _finite_or_none(v) for k, v in last_values.items()}
         run.lease_expires_at = now + lease_s
         run.updated_at = now
-    new_points = [{"step": step, "values": values} for step, values in points]
-    return stored, new_points
+    new_points = [{"step": step, "values": values} for step, values in sorted(fresh.items())]
+    return Stored(count, new_points, new_frames)
+
+
+def extend_leases(db: Database, lease_s: float) -> int:
+    """At start-up: give every running run a fresh lease, so that an outage of the backend
+    longer than the lease does not re-queue runs whose workers are alive and retrying."""
+    now = time.time()
+    with db.write() as session:
+        runs = session.scalars(select(Run).where(Run.status == S.running)).all()
+        for run in runs:
+            run.lease_expires_at = now + lease_s
+        return len(runs)
 
 
 def add_checkpoint(

@@ -4,8 +4,9 @@ SQLite settings, chosen for one writer process (the backend) and many readers:
 - ``journal_mode=WAL``: readers never block the writer nor the writer the readers.
 - ``synchronous=NORMAL``: in WAL mode a commit survives a crash of the process (what the
   fault tests do with SIGKILL) and the file never corrupts; only a power loss can undo the
-  last commits. FULL would fsync every commit and cut ingestion several-fold; we accept
-  losing the last moments of metrics to a power cut.
+  last commits. FULL would fsync every commit: measured here, +14-27 % per report and about
+  10x per one-row write such as a heartbeat (docs/operations.md). We accept losing the last
+  moments of metrics to a power cut.
 - ``busy_timeout=10000``: a second process (a migration, a CLI) waits instead of failing.
 - ``foreign_keys=ON``: deleting a run deletes its points, frames and events.
 Write transactions on SQLite start with ``BEGIN IMMEDIATE`` and are serialised in-process,

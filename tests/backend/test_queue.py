@@ -73,7 +73,7 @@ class QueueMachine(RuleBasedStateMachine):
             (s, {"reward": float(s)}) for s in steps
         ]
         if self.status is S.running and attempt == self.attempt and attempt >= 1:
-            stored, _ = queue.report(self.db, self.run_id, attempt, points, [], LEASE)
+            stored = queue.report(self.db, self.run_id, attempt, points, [], LEASE).count
             assert stored == len(set(steps) - self.stored)
             self.stored |= set(steps)
         else:
@@ -226,4 +226,20 @@ def test_migrations_build_exactly_the_models(database_url: str) -> None:
     with db.engine.connect() as connection:
         differences = compare_metadata(MigrationContext.configure(connection), Base.metadata)
     assert differences == []
+    db.dispose()
+
+
+def test_a_restart_gives_running_runs_a_fresh_lease(database_url: str) -> None:
+    db = Database(database_url)
+    upgrade(db)
+    run_id = add_run(db)
+    queue.claim(db, "w", LEASE, now=time.time() - 10 * LEASE)  # its lease ran out long ago
+    assert queue.extend_leases(db, LEASE) == 1
+    assert queue.sweep(db) == []  # the sweeper leaves it to its (alive, retrying) worker
+    with db.read() as session:
+        run = session.get(Run, run_id)
+        assert run is not None
+        assert run.status is S.running
+        assert run.lease_expires_at is not None
+        assert run.lease_expires_at > time.time()
     db.dispose()
