@@ -9,6 +9,7 @@ of docs/viewer.md: a real backend, a run reporting an episode recorded from the 
 
 import asyncio
 import base64
+import concurrent.futures
 import itertools
 import json
 import shutil
@@ -167,20 +168,24 @@ def screenshot(
                     raise RuntimeError("chromium did not open its DevTools port")
                 time.sleep(0.1)
             port = int(active.read_text().split()[0])
-            return asyncio.run(
-                _capture(
-                    port,
-                    url,
-                    path,
-                    size,
-                    ready_text,
-                    settle_s,
-                    timeout_s,
-                    when_ready,
-                    then_text,
-                    pause,
-                )
-            )
+            # In a thread of its own: a test session may already run an event loop in this
+            # one (Playwright's sync API does, for the dashboard's tests).
+            with concurrent.futures.ThreadPoolExecutor(1) as pool:
+                return pool.submit(
+                    asyncio.run,
+                    _capture(
+                        port,
+                        url,
+                        path,
+                        size,
+                        ready_text,
+                        settle_s,
+                        timeout_s,
+                        when_ready,
+                        then_text,
+                        pause,
+                    ),
+                ).result()
         finally:
             stop_process(process)  # its whole group: the zygote and GPU helpers too
 

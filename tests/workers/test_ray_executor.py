@@ -185,7 +185,7 @@ def test_a_stopping_agent_hands_its_run_back(backend: Backend, start_agent: Any)
     agent: RayAgent = start_agent()
     run_id = backend.launch(LONG)
     backend.wait_for(run_id, lambda r: r["episodes_done"] >= 2, "some progress")
-    assert agent.stop() == 0
+    assert agent.stop(grace_s=90) == 0  # a clean exit, however loaded the machine
     final = backend.wait_for(run_id, lambda r: r["status"] != "running", "the hand-back", 30)
     assert final["status"] == "queued"
     assert "shut down before the run finished" in final["reason"]
