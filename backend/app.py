@@ -72,6 +72,7 @@ from backend.schemas import (
     ShareOut,
     TrajectoriesOut,
     TrajectoryOut,
+    ViewerIn,
     WhoAmI,
 )
 from backend.settings import Settings
@@ -86,6 +87,7 @@ from db.models import (
     TrajectoryFrame,
 )
 
+VIEWER_TTL_S = 30.0  # a viewer that stops renewing its link loses it after this
 RunId = Annotated[int, PathParam(ge=1, le=MAX_INT, description="A run's id")]
 ExperimentId = Annotated[int, PathParam(ge=1, le=MAX_INT, description="An experiment's id")]
 ERRORS: dict[int | str, dict[str, Any]] = {
@@ -116,6 +118,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     hub = Hub()
     limiter = FailureLimiter(settings.max_token_failures, 60.0)
     sockets_per_token: dict[str, int] = {}
+    viewers: dict[int, tuple[str, float]] = {}  # run id -> (viewer URL, expiry), in memory
 
     async def sweeper() -> None:
         while True:
@@ -379,8 +382,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             events = session.scalars(
                 select(RunEvent).where(RunEvent.run_id == run_id).order_by(RunEvent.id)
             ).all()
+            viewer = viewers.get(run_id)
             return RunDetail(
                 **RunOut.of(run).model_dump(),
+                viewer_url=viewer[0] if viewer and viewer[1] > time.time() else None,
                 resolved_config=run.resolved_config,
                 events=[
                     EventOut(
@@ -427,6 +432,24 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def delete_run(run_id: RunId, _: Writer) -> Response:
         """Delete a run that is not running, with its points, frames and checkpoints."""
         queue.delete_run(db, settings.data_dir, run_id)
+        return Response(status_code=204)
+
+    @app.put("/api/runs/{run_id}/viewer", status_code=204, tags=["runs"], responses=ERRORS)
+    def register_viewer(run_id: RunId, body: ViewerIn, who: Writer) -> Response:
+        """A `swarmdeck view` of this run says where it listens, so the dashboard can link to
+        it; it renews this every few seconds, and the link lapses after VIEWER_TTL_S."""
+        load_run(who, run_id)
+        now = time.time()
+        for stale in [k for k, (_, expiry) in viewers.items() if expiry <= now]:
+            del viewers[stale]
+        viewers[run_id] = (body.url.rstrip("/"), now + VIEWER_TTL_S)
+        return Response(status_code=204)
+
+    @app.delete("/api/runs/{run_id}/viewer", status_code=204, tags=["runs"], responses=ERRORS)
+    def unregister_viewer(run_id: RunId, who: Writer) -> Response:
+        """The viewer stopped: the dashboard's link goes."""
+        load_run(who, run_id)
+        viewers.pop(run_id, None)
         return Response(status_code=204)
 
     # ---------------------------------------------------------------------- metrics

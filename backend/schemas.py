@@ -121,6 +121,17 @@ class EventOut(BaseModel):
 class RunDetail(RunOut):
     resolved_config: dict[str, Any]
     events: list[EventOut]
+    viewer_url: str | None = Field(
+        None, description="A running `swarmdeck view` of this run, if one has registered"
+    )
+
+
+class ViewerIn(Strict):
+    url: str = Field(
+        pattern=r"^https?://[A-Za-z0-9.\-]+(:[0-9]{1,5})?/?$",
+        max_length=200,
+        examples=["http://127.0.0.1:8080"],
+    )
 
 
 class RunPage(BaseModel):

@@ -89,6 +89,20 @@ class Api:
                 "swarmdeck server?"
             ) from None
 
+    # ------------------------------------------------------------------ the dashboard's link
+    def announce(self, run_id: int, url: str | None) -> bool:
+        """Tell the backend where this viewer listens (None: that it stopped), so that the
+        dashboard's run page links to it. Only the admin token may; a share link's token is
+        refused (403) and the viewer simply goes unlinked. True when the backend took it."""
+        try:
+            if url is None:
+                response = self._http.delete(f"/api/runs/{run_id}/viewer")
+            else:
+                response = self._http.put(f"/api/runs/{run_id}/viewer", json={"url": url})
+        except httpx.HTTPError:
+            return False
+        return response.status_code == 204
+
     # ------------------------------------------------------------------ reads
     def run(self, run_id: int) -> dict[str, Any]:
         """RunDetail: the run, its resolved config and its transitions."""

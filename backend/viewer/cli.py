@@ -18,6 +18,7 @@ import os
 import signal
 import socket
 import sys
+import threading
 
 import viser
 
@@ -92,6 +93,29 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+class Announcer(threading.Thread):
+    """Renews this viewer's link on the dashboard's run page every ANNOUNCE_EVERY_S seconds
+    (the backend lets it lapse after 30), and withdraws it at the end."""
+
+    def __init__(self, api: Api, run_id: int, url: str) -> None:
+        super().__init__(name="announce-viewer", daemon=True)
+        self.api, self.run_id, self.url = api, run_id, url
+        self.stopped = threading.Event()
+
+    def run(self) -> None:
+        while not self.stopped.is_set():
+            self.api.announce(self.run_id, self.url)
+            self.stopped.wait(ANNOUNCE_EVERY_S)
+
+    def stop(self) -> None:
+        self.stopped.set()
+        self.join(timeout=5)
+        self.api.announce(self.run_id, None)
+
+
+ANNOUNCE_EVERY_S = 10.0
+
+
 async def _serve(viewer: Viewer) -> None:
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
@@ -137,12 +161,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         viewer = Viewer(api, server, run)
+        url = f"http://{args.host}:{server.get_port()}"
         print(
-            f"{PROG}: run {args.run} ({run['algo']}, {run['scenario']}) at "
-            f"http://{args.host}:{server.get_port()}  (Ctrl-C stops)",
+            f"{PROG}: run {args.run} ({run['algo']}, {run['scenario']}) at {url}  (Ctrl-C stops)",
             flush=True,
         )
-        asyncio.run(_serve(viewer))
+        announcer = Announcer(api, args.run, url)
+        announcer.start()
+        try:
+            asyncio.run(_serve(viewer))
+        finally:
+            announcer.stop()
     except (ApiError, FrameError) as error:
         print(f"{PROG}: {error}", file=sys.stderr)
         return 1

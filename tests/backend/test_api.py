@@ -405,3 +405,29 @@ def test_schema_route_lists_fields_with_bounds(client: TestClient) -> None:
     assert schema["env"]["properties"]["n_uavs"]["maximum"] == 64
     assert schema["algos"]["maddpg"]["properties"]["batch_size"]["default"] == 1024
     assert set(schema["scenarios"]) == {"3a2o", "5a5o", "7a5o", "10a5o"}
+
+
+def test_a_viewer_registers_its_link_on_the_run(client: TestClient) -> None:
+    run = new_run(client)
+    path = f"/api/runs/{run['id']}/viewer"
+    assert client.get(f"/api/runs/{run['id']}", headers=USER).json()["viewer_url"] is None
+    assert client.put(path, json={"url": "http://127.0.0.1:8080"}, headers=USER).status_code == 204
+    assert client.get(f"/api/runs/{run['id']}", headers=USER).json()["viewer_url"] == (
+        "http://127.0.0.1:8080"
+    )
+    for bad in ("javascript:alert(1)", "http://127.0.0.1:8080/<x>", "ftp://x"):
+        response = client.put(path, json={"url": bad}, headers=USER)
+        assert response.status_code == 422
+        assert ["body", "url"] in [e["loc"] for e in response.json()["detail"]]
+    body = {"name": "shared", "algos": ["maddpg"], "seeds": [0], "config": TINY}
+    experiment = client.post("/api/experiments", json=body, headers=USER).json()
+    link = client.post(f"/api/experiments/{experiment['id']}/share", headers=USER).json()
+    share = {"Authorization": f"Bearer {link['token']}"}
+    shared_path = f"/api/runs/{experiment['runs'][0]['id']}/viewer"
+    assert client.put(shared_path, json={"url": "http://x:1"}, headers=share).status_code == 403
+    assert (
+        client.put("/api/runs/999/viewer", json={"url": "http://x:1"}, headers=USER).status_code
+        == 404
+    )
+    assert client.delete(path, headers=USER).status_code == 204
+    assert client.get(f"/api/runs/{run['id']}", headers=USER).json()["viewer_url"] is None

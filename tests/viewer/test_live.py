@@ -5,12 +5,14 @@ draws them and follows the live stream; a client speaking viser's protocol mirro
 """
 
 import math
+import time
 from typing import Any
 
+import httpx
 import numpy as np
 import pytest
 
-from tests.viewer.conftest import Backend, fake_episode, running_viewer
+from tests.viewer.conftest import ADMIN_TOKEN, Backend, fake_episode, running_viewer
 from tests.viewer.viser_client import SceneMirror
 
 pytestmark = pytest.mark.timeout(180)
@@ -160,3 +162,20 @@ def test_a_run_with_more_uavs_keeps_one_node_per_kind(backend: Backend) -> None:
         assert len(battlefield) - len(chunks) == len(ENTITY_NODES) + 2  # + arena, grid
         assert scene.props("/battlefield/uavs")["batched_positions"].size == 10 * 3
         assert scene.props("/battlefield/threat_zones")["batched_positions"].size == 5 * 3
+
+
+def test_the_dashboard_links_to_a_running_viewer(backend: Backend) -> None:
+    run = backend.create_run()
+    admin = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+
+    def viewer_url() -> Any:
+        detail = httpx.get(f"{backend.url}/api/runs/{run['id']}", headers=admin).json()
+        return detail["viewer_url"]
+
+    assert viewer_url() is None
+    with running_viewer(backend, run["id"]) as url:
+        deadline = time.monotonic() + 20
+        while viewer_url() != url and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert viewer_url() == url
+    assert viewer_url() is None  # withdrawn when the viewer stopped

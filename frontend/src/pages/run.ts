@@ -123,6 +123,10 @@ export function runPage(ctx: Context, params: Record<string, string>, query: URL
       if (RETRYABLE.includes(r.status)) buttons.push(act("retry", "Retry"));
       if (r.status !== "running") buttons.push(act("delete", "Delete", "ghost"));
     }
+    if (run?.viewer_url) {
+      // A `swarmdeck view` of this run is running and said where it listens.
+      buttons.push(h("a", { class: "button", href: run.viewer_url, target: "_blank", rel: "noopener", "data-viewer": true }, "Open in viser ↗"));
+    }
     buttons.push(
       h("button", { type: "button", onclick: () => void exportFile("csv") }, "Metrics CSV"),
       h("button", { type: "button", onclick: () => void exportFile("json") }, "Metrics JSON"),
@@ -382,11 +386,15 @@ export function runPage(ctx: Context, params: Record<string, string>, query: URL
     });
   });
 
+  // The run's detail again every 10 s: a viewer started (or stopped) meanwhile shows up.
+  const detailPoll = window.setInterval(() => void refreshRun(), 10_000);
+
   return {
     title: `run #${runId}`,
     el,
     dispose() {
       disposed = true;
+      window.clearInterval(detailPoll);
       live?.close();
       player?.dispose();
       for (const chart of charts.values()) chart.destroy();
