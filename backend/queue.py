@@ -246,7 +246,7 @@ def report(
                         MetricPoint.step >= min(steps),
                         MetricPoint.step <= max(steps),
                     )
-                ).tuples()
+                )
             )
         fresh: dict[int, dict[str, float | None]] = {}
         for step, values in points:

@@ -304,9 +304,17 @@ class RayRun:
         return True
 
     def _ended_without_result(self) -> bool:
-        if self.result is None:
-            self.error = "the Ray task ended without a result"
-            self._task_died()
+        if self.result is not None:
+            return True
+        if self.shutdown.is_set() and self.cancelled_at is not None:
+            # Our own cancel, as the worker stops, can end the task's stream before it
+            # yields its result: that is the hand-back, not a death.
+            log.info("%s: Ray task ended by the stop of the worker", self.label)
+            self._finish_here(self._shutdown_reason(), retryable=True)
+            self.ended = "shut down"
+            return True
+        self.error = "the Ray task ended without a result"
+        self._task_died()
         return True
 
     def _cancelled(self, err: TaskCancelledError) -> bool:
