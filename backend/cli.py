@@ -98,10 +98,12 @@ def main(argv: list[str] | None = None) -> int:
         f"data: {settings.data_dir.resolve()}, local workers: {len(workers)})"
     )
     print(f"open {settings.base_url}/#token={tokens['user']}")
-    print(
-        f"API token (Bearer): {tokens['user']}   kept in {settings.data_dir / 'tokens.json'}",
-        flush=True,
+    where = (
+        "from SWARMDECK_ADMIN_TOKEN"
+        if settings.user_token
+        else f"kept in {settings.data_dir / 'tokens.json'}"
     )
+    print(f"admin token (Bearer): {tokens['user']}  ({where})", flush=True)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
