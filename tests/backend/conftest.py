@@ -1,17 +1,15 @@
 """Fixtures: a fresh database per test on SQLite and on the real PostgreSQL server, an app."""
 
-import secrets
 from collections.abc import Iterator
 from pathlib import Path
 
-import psycopg
 import pytest
 from fastapi.testclient import TestClient
 
 from backend.app import create_app
 from backend.settings import Settings
+from tests.support import fresh_database
 
-POSTGRES = "postgresql://postgres@127.0.0.1:5432/test"
 USER_TOKEN = "user-token-for-tests-" + "u" * 24
 WORKER_TOKEN = "worker-token-for-tests-" + "w" * 24
 TINY = {
@@ -27,17 +25,8 @@ TINY = {
 @pytest.fixture(params=["sqlite", "postgresql"])
 def database_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str]:
     """An empty database: a new SQLite file, or a new schema on the PostgreSQL server."""
-    if request.param == "sqlite":
-        yield f"sqlite:///{tmp_path / 'test.db'}"
-        return
-    schema = "t_" + secrets.token_hex(6)
-    with psycopg.connect(POSTGRES, autocommit=True) as connection:
-        connection.execute(f"CREATE SCHEMA {schema}")
-    try:
-        yield f"postgresql+psycopg://postgres@127.0.0.1:5432/test?options=-csearch_path%3D{schema}"
-    finally:
-        with psycopg.connect(POSTGRES, autocommit=True) as connection:
-            connection.execute(f"DROP SCHEMA {schema} CASCADE")
+    with fresh_database(request.param, tmp_path, "t") as url:
+        yield url
 
 
 @pytest.fixture

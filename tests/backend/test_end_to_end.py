@@ -4,7 +4,6 @@ import asyncio
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -17,6 +16,7 @@ import pytest
 import websockets
 
 from tests.backend.conftest import USER_TOKEN, WORKER_TOKEN
+from tests.support import free_port
 
 USER = {"Authorization": f"Bearer {USER_TOKEN}"}
 SMALL = {
@@ -27,13 +27,6 @@ SMALL = {
     "buffer_size": 5000,
     "checkpoint_every": 10,
 }
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port: int = probe.getsockname()[1]
-        return port
 
 
 @pytest.fixture

@@ -11,7 +11,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -28,6 +27,7 @@ from websockets.sync.client import connect
 
 from db import Database
 from db.models import MetricPoint, Run, RunStatus
+from tests.support import free_port
 
 ADMIN_TOKEN = "fault-admin-token-" + "a" * 30
 WORKER_TOKEN = "fault-worker-token-" + "w" * 30
@@ -47,13 +47,6 @@ TINY: dict[str, Any] = {
 #: Checkpoints further apart than the worker's reports (half a second, ~6 episodes here), so
 #: that an attempt that dies has reported episodes past its last checkpoint.
 SPARSE: dict[str, Any] = {**TINY, "checkpoint_every": 20}
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port: int = probe.getsockname()[1]
-        return port
 
 
 def tail(path: Path, lines: int = 40) -> str:

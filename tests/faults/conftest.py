@@ -1,20 +1,18 @@
 """Fixtures of the fault tests: a fresh database (SQLite file or PostgreSQL schema) and a
 factory of clusters (backend + workers as separate processes) that are killed at the end."""
 
-import secrets
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-import psycopg
 import pytest
 
 from tests.faults.cluster import Cluster
+from tests.support import fresh_database
 
 MakeCluster = Callable[..., Cluster]
 
 #: The PostgreSQL server of this machine (tests/backend/conftest.py uses the same).
-POSTGRES = "postgresql://postgres@127.0.0.1:5432/test"
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
@@ -22,17 +20,8 @@ def database_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str
     """An empty database, as in tests/backend/conftest.py: a new SQLite file, or a new schema
     on the PostgreSQL server (a test limits itself to SQLite with
     ``@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)``)."""
-    if request.param == "sqlite":
-        yield f"sqlite:///{tmp_path / 'faults.db'}"
-        return
-    schema = "f_" + secrets.token_hex(6)
-    with psycopg.connect(POSTGRES, autocommit=True) as connection:
-        connection.execute(f"CREATE SCHEMA {schema}")
-    try:
-        yield f"postgresql+psycopg://postgres@127.0.0.1:5432/test?options=-csearch_path%3D{schema}"
-    finally:
-        with psycopg.connect(POSTGRES, autocommit=True) as connection:
-            connection.execute(f"DROP SCHEMA {schema} CASCADE")
+    with fresh_database(request.param, tmp_path, "f") as url:
+        yield url
 
 
 @pytest.fixture

@@ -1,6 +1,7 @@
 """Fixtures of the dashboard tests: the built front end, a real backend with a local worker,
 Debian's Chromium driven by Playwright, and the folder the screenshots go to."""
 
+from tests.support import free_port
 import os
 import shutil
 import signal
@@ -66,11 +67,6 @@ def built_frontend(node_modules: Path) -> Path:
     return FRONTEND / "dist"
 
 
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port: int = probe.getsockname()[1]
-        return port
 
 
 @pytest.fixture(scope="module")

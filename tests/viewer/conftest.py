@@ -6,7 +6,6 @@ import os
 import random
 import select
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -19,18 +18,13 @@ from typing import Any
 import httpx
 import pytest
 
+from tests.support import free_port
+
 ADMIN_TOKEN = "viewer-admin-token-for-tests-" + "a" * 24
 WORKER_TOKEN = "viewer-worker-token-for-tests-" + "w" * 24
 ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
 WORKER = {"Authorization": f"Bearer {WORKER_TOKEN}"}
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port: int = probe.getsockname()[1]
-        return port
 
 
 def stop_process(process: "subprocess.Popen[Any]", timeout: float = 20) -> None:

@@ -7,7 +7,8 @@ import sys
 import pytest
 
 from backend.viewer.cli import LocalViserServer, main, parse_args
-from tests.viewer.conftest import ADMIN_TOKEN, ROOT, WORKER_TOKEN, Backend, free_port
+from tests.support import free_port
+from tests.viewer.conftest import ADMIN_TOKEN, ROOT, WORKER_TOKEN, Backend
 
 pytestmark = pytest.mark.timeout(120)
 

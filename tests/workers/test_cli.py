@@ -1,25 +1,18 @@
 """``python -m workers``: clear errors for a wrong URL or token, a clean stop on SIGTERM."""
 
 import signal
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from tests.support import free_port
 from tests.workers.conftest import TINY, wait_until
 from tests.workers.fake_backend import TOKEN, FakeBackend, FakeRun
 from workers.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 def test_a_refused_token_is_named(

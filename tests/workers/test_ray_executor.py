@@ -19,6 +19,7 @@ import pytest
 import ray
 from ray.exceptions import RayTaskError, WorkerCrashedError
 
+from tests.support import free_port
 from tests.workers.ray_cluster import (
     ADMIN,
     LONG,
@@ -27,7 +28,6 @@ from tests.workers.ray_cluster import (
     RayAgent,
     RayHead,
     alive,
-    free_port,
     runner_pids,
     wait_until,
 )
