@@ -3,23 +3,33 @@
 For each scenario: MADDPG and CMD-MADDPG trained over seeds, then evaluated with their
 deterministic policies; the classical planner with full and with incomplete information on
 the same evaluation seeds. Tables give mean ± 95 % interval over seeds; plots follow the
-paper's Figs. 4-7. ``--episodes`` and ``--seeds`` shrink the budget for a quick run, and the
-report says which budget produced it.
+paper's Figs. 4-7.
+
+Every finished training run leaves a *record*: one JSON file beside the report
+(``docs/data/<report>/<scenario>/<method>/seed<k>.json``) with its spec, its evaluation, its
+training curves and one recorded episode. Records are small enough to commit, a run whose
+record matches its spec is never trained again, and the report is written from every record
+of the asked budget. So a grid too large for one sitting grows over several: each call adds
+the runs it trains, and the report always covers all of them, with the seed count per row.
 """
 
 import argparse
 import json
 import math
-import time
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 from swarmdeck.algos import learner_config
 from swarmdeck.algos.configs import CmdMaddpgConfig
 from swarmdeck.config import field_types, parse_assignment
-from swarmdeck.env.config import EnvConfig, scenario_config
+from swarmdeck.env.config import SCENARIOS, EnvConfig, scenario_config
 from swarmdeck.evaluate import HEADLINE, evaluate, interval
-from swarmdeck.train import FileReporter, TrainSpec, train
 
 # Learned methods: name -> (algorithm, overrides). "maddpg+local" is the reward ablation:
 # MADDPG given CMD-MADDPG's global+local reward, to tell the reward's share of any gain from
@@ -31,6 +41,183 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 COLOURS = {"maddpg": "#0072B2", "cmd-maddpg": "#D55E00", "maddpg+local": "#009E73"}
 COLUMNS = (*HEADLINE, "decision_ms")
+#: Episodes per point of the recorded training curves (the plots' 100-episode means).
+CURVE_BLOCK = 100
+#: The initial condition every method's recorded episode starts from (Fig. 7).
+TRAJECTORY_SEED = 777
+RECORD_VERSION = 1
+
+
+@dataclass
+class Unit:
+    """One training run of the grid: what it trains, and under which budget."""
+
+    scenario: str
+    method: str
+    seed: int
+    episodes: int
+    eval_episodes: int
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+    def spec(self) -> dict[str, Any]:
+        """What a record must match to stand for this run."""
+        return {"version": RECORD_VERSION, **asdict(self)}
+
+    def folder(self, out: Path) -> Path:
+        """Where the run's checkpoint and metrics live while it trains."""
+        return out / self.scenario / self.method / f"seed{self.seed}"
+
+    def record_path(self, records: Path) -> Path:
+        return records / self.scenario / self.method / f"seed{self.seed}.json"
+
+
+def load_record(path: Path, unit: Unit) -> dict[str, Any] | None:
+    """The run's record if there is one for exactly this spec, else None."""
+    if not path.exists():
+        return None
+    record: dict[str, Any] = json.loads(path.read_text())
+    return record if record.get("spec") == unit.spec() else None
+
+
+def block_means(values: list[float], block: int = CURVE_BLOCK) -> list[float]:
+    """The means of consecutive blocks of ``block`` values (the last one may be shorter)."""
+    return [
+        sum(values[i : i + block]) / len(values[i : i + block])
+        for i in range(0, len(values), block)
+    ]
+
+
+def _rounded(value: Any, digits: int = 4) -> Any:
+    """Floats rounded inside nested lists and dicts (records stay small enough to commit)."""
+    if isinstance(value, float):
+        return round(value, digits)
+    if isinstance(value, list):
+        return [_rounded(v, digits) for v in value]
+    if isinstance(value, dict):
+        return {k: _rounded(v, digits) for k, v in value.items()}
+    return value
+
+
+def record_trajectory(
+    scenario: str, overrides: dict[str, Any], folder: Path | None
+) -> list[dict[str, Any]]:
+    """One episode from the fixed initial condition: a trained run's deterministic policy
+    (``folder``) or the classical planner (None)."""
+    from swarmdeck.algos.classical import ClassicalPlanner
+    from swarmdeck.algos.configs import ClassicalConfig
+    from swarmdeck.env import make
+    from swarmdeck.env.render import record_episode
+    from swarmdeck.evaluate import load_learner
+
+    env_fields = set(EnvConfig.__dataclass_fields__)
+    env_overrides = {k: v for k, v in overrides.items() if k in env_fields}
+    if folder is None:
+        env = make(scenario, n_envs=1, seed=TRAJECTORY_SEED, auto_reset=False, **env_overrides)
+        planner = ClassicalPlanner(ClassicalConfig(), env.config)
+        return record_episode(env, planner.act)
+    learner, saved = load_learner(folder)
+    env = make(scenario, n_envs=1, seed=TRAJECTORY_SEED, auto_reset=False, **saved["env_config"])
+    learner.begin(1)
+    return record_episode(env, lambda e: learner.act(e.obs))
+
+
+def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -> Path:
+    """Train (or resume) one run, evaluate it, and write its record; returns the record's
+    path. Runs in a worker process when ``--jobs`` > 1."""
+    import torch
+
+    from swarmdeck.train import FileReporter, TrainSpec, train
+
+    if os.environ.get("SWARMDECK_REPRODUCE_WORKER"):
+        torch.set_num_threads(1)
+    algo, extra = METHODS[unit.method]
+    folder = unit.folder(out)
+    spec = TrainSpec(
+        algo=algo,
+        scenario=unit.scenario,
+        seed=unit.seed,
+        overrides={**unit.overrides, **extra, "episodes": unit.episodes},
+        out=folder,
+    )
+    reporter = FileReporter(folder, unit.episodes, quiet=True)
+    try:
+        summary = train(spec, reporter, resume=resume)
+    finally:
+        reporter.close()
+    lines = [json.loads(line) for line in (folder / "metrics.jsonl").open()]
+    report = evaluate(unit.eval_episodes, checkpoint=folder, seed=10_000 + unit.seed)
+    record = {
+        "spec": unit.spec(),
+        "command": command,
+        "finished": datetime.now(UTC).isoformat(timespec="seconds"),
+        "train": summary,
+        "eval": report,
+        "curves": {
+            "block": CURVE_BLOCK,
+            **{
+                m: block_means([line[m] for line in lines])
+                for m in ("tec", "reward", "capture_rate")
+            },
+        },
+        "trajectory": record_trajectory(unit.scenario, unit.overrides, folder),
+    }
+    path = unit.record_path(records)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(_rounded(record), separators=(",", ":")))
+    tmp.replace(path)
+    return path
+
+
+def _worker_init() -> None:
+    os.environ["SWARMDECK_REPRODUCE_WORKER"] = "1"
+
+
+def run_units(
+    units: list[Unit], out: Path, records: Path, resume: bool, jobs: int, command: str
+) -> None:
+    """Run every unit that has no matching record, ``jobs`` at a time (one torch thread
+    each when more than one)."""
+    todo = [u for u in units if load_record(u.record_path(records), u) is None]
+    if jobs <= 1 or len(todo) <= 1:
+        for unit in todo:
+            run_unit(unit, out, records, resume, command)
+        return
+    # Spawned, not forked: torch's thread pools do not survive a fork.
+    with ProcessPoolExecutor(
+        jobs, mp_context=get_context("spawn"), initializer=_worker_init
+    ) as pool:
+        futures = [pool.submit(run_unit, u, out, records, resume, command) for u in todo]
+        for future in futures:
+            future.result()
+
+
+def collect(
+    records: Path, episodes: int, eval_episodes: int, overrides: dict[str, Any]
+) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    """Every record of this budget: {scenario: {method: [record, ...] by seed}}."""
+    found: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for path in sorted(records.glob("*/*/seed*.json")):
+        record = json.loads(path.read_text())
+        spec = record.get("spec", {})
+        if spec.get("version") != RECORD_VERSION or spec.get("method") not in METHODS:
+            continue
+        if (spec["episodes"], spec["eval_episodes"], spec["overrides"]) != (
+            episodes,
+            eval_episodes,
+            overrides,
+        ):
+            continue
+        found.setdefault(spec["scenario"], {}).setdefault(spec["method"], []).append(record)
+    order = {name: i for i, name in enumerate(SCENARIOS)}
+    return {
+        scenario: {
+            m: sorted(found[scenario][m], key=lambda r: r["spec"]["seed"])
+            for m in METHODS
+            if m in found[scenario]
+        }
+        for scenario in sorted(found, key=lambda s: order.get(s, len(order)))
+    }
 
 
 def _mean_over_seeds(reports: list[dict[str, Any]], metric: str) -> dict[str, float]:
@@ -41,39 +228,21 @@ def _cell(figure: dict[str, float]) -> str:
     return f"{figure['mean']:.3f} ± {figure['ci95']:.3f}"
 
 
-def run_scenario(
+def tabulate(
     scenario: str,
-    seeds: list[int],
-    episodes: int,
+    by_method: dict[str, list[dict[str, Any]]],
     eval_episodes: int,
-    out: Path,
     overrides: dict[str, Any],
-    methods: list[str],
-    resume: bool = False,
 ) -> dict[str, Any]:
-    """Train and evaluate every method on one scenario; returns the rows of its table."""
+    """The rows of one scenario's table; the classical planner is evaluated here, on the
+    evaluation seeds of every recorded learner run."""
     rows: dict[str, Any] = {}
-    for method in methods:
-        algo, extra = METHODS[method]
-        reports, walls = [], []
-        for seed in seeds:
-            folder = out / scenario / method / f"seed{seed}"
-            spec = TrainSpec(
-                algo=algo,
-                scenario=scenario,
-                seed=seed,
-                overrides={**overrides, **extra, "episodes": episodes},
-                out=folder,
-            )
-            reporter = FileReporter(folder, episodes, quiet=True)
-            try:
-                summary = train(spec, reporter, resume=resume)
-            finally:
-                reporter.close()
-            walls.append(summary["wall_s"])
-            reports.append(evaluate(eval_episodes, checkpoint=folder, seed=10_000 + seed))
+    for method, recs in by_method.items():
+        reports = [r["eval"] for r in recs]
         rows[method] = {m: _mean_over_seeds(reports, m) for m in COLUMNS}
-        rows[method]["train_wall_s"] = interval(walls)
+        rows[method]["train_wall_s"] = interval([r["train"]["wall_s"] for r in recs])
+    seeds = sorted({r["spec"]["seed"] for recs in by_method.values() for r in recs})
+    env_overrides = {k: v for k, v in overrides.items() if k in EnvConfig.__dataclass_fields__}
     for full in (True, False):
         reports = [
             evaluate(
@@ -81,10 +250,7 @@ def run_scenario(
                 algo="classical",
                 scenario=scenario,
                 seed=10_000 + seed,
-                overrides={
-                    **{k: v for k, v in overrides.items() if k in EnvConfig.__dataclass_fields__},
-                    "full_information": full,
-                },
+                overrides={**env_overrides, "full_information": full},
             )
             for seed in seeds
         ]
@@ -92,16 +258,6 @@ def run_scenario(
         rows[name] = {m: _mean_over_seeds(reports, m) for m in COLUMNS}
         rows[name]["train_wall_s"] = {"mean": 0.0, "ci95": 0.0, "n": len(seeds)}
     return rows
-
-
-def curves(folder: Path, metric: str, window: int) -> list[float]:
-    """A metric's moving average over episodes from one run's metrics.jsonl."""
-    values = [json.loads(line)[metric] for line in (folder / "metrics.jsonl").open()]
-    out, total = [], 0.0
-    for i, v in enumerate(values):
-        total += v - (values[i - window] if i >= window else 0.0)
-        out.append(total / min(i + 1, window))
-    return out
 
 
 def image_tag(scenario: str, report: Path) -> str:
@@ -114,7 +270,7 @@ def image_tag(scenario: str, report: Path) -> str:
 
 
 def plot_scenario(
-    scenario: str, seeds: list[int], out: Path, images: Path, methods: list[str], report: Path
+    scenario: str, by_method: dict[str, list[dict[str, Any]]], images: Path, report: Path
 ) -> list[Path]:
     """Figs. 4-6 analogues: TEC and global reward against episodes, mean and seed band."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -125,18 +281,19 @@ def plot_scenario(
         fig = Figure(figsize=(6, 3.4))
         FigureCanvasAgg(fig)
         ax = fig.add_subplot()
-        for method in methods:
-            runs = [curves(out / scenario / method / f"seed{s}", metric, 100) for s in seeds]
+        for method, recs in by_method.items():
+            runs = [r["curves"][metric] for r in recs]
+            block = recs[0]["curves"]["block"]
             length = min(len(r) for r in runs)
+            x = [(i + 1) * block for i in range(length)]
             mean = [sum(r[i] for r in runs) / len(runs) for i in range(length)]
             low = [min(r[i] for r in runs) for i in range(length)]
             high = [max(r[i] for r in runs) for i in range(length)]
-            x = list(range(length))
-            ax.plot(x, mean, color=COLOURS[method], label=method)
+            ax.plot(x, mean, color=COLOURS[method], label=f"{method} ({len(runs)} seeds)")
             ax.fill_between(x, low, high, color=COLOURS[method], alpha=0.2, linewidth=0)
         ax.set_xlabel("episode")
-        ax.set_ylabel(label + " (100-episode mean)")
-        ax.set_title(f"{scenario}: {label}, mean and min-max over {len(seeds)} seeds")
+        ax.set_ylabel(f"{label} ({CURVE_BLOCK}-episode mean)")
+        ax.set_title(f"{scenario}: {label}, mean and min-max over seeds")
         ax.legend()
         fig.tight_layout()
         path = images / f"{image_tag(scenario, report)}-{metric}.png"
@@ -145,42 +302,33 @@ def plot_scenario(
     return written
 
 
+def plot_trajectories(
+    scenario: str,
+    by_method: dict[str, list[dict[str, Any]]],
+    overrides: dict[str, Any],
+    images: Path,
+    report: Path,
+) -> list[Path]:
+    """Fig. 7 analogue: every method's recorded episode from the same initial condition
+    (the lowest seed's policy), and the classical planner's."""
+    from swarmdeck.env.render import render_frames
+
+    env_fields = set(EnvConfig.__dataclass_fields__)
+    config = scenario_config(scenario, **{k: v for k, v in overrides.items() if k in env_fields})
+    flights = {m: (recs[0]["trajectory"], recs[0]["spec"]["seed"]) for m, recs in by_method.items()}
+    flights["classical"] = (record_trajectory(scenario, overrides, None), None)
+    written = []
+    for method, (frames, seed) in flights.items():
+        who = method if seed is None else f"{method} (seed {seed})"
+        path = images / f"{image_tag(scenario, report)}-trajectories-{method}.png"
+        render_frames(frames, config, path, title=f"{scenario}, {who}: one episode")
+        written.append(path)
+    return written
+
+
 def _above(a: dict[str, Any], b: dict[str, Any], metric: str) -> bool:
     """a's metric is above b's with non-overlapping 95 % intervals."""
     return bool(a[metric]["mean"] - a[metric]["ci95"] > b[metric]["mean"] + b[metric]["ci95"])
-
-
-def _acting(learner: Any) -> Any:
-    """A learner's deterministic policy as a function of the env."""
-    return lambda env: learner.act(env.obs)
-
-
-def plot_trajectories(
-    scenario: str, seed: int, out: Path, images: Path, methods: list[str], report: Path
-) -> list[Path]:
-    """Fig. 7 analogue: every method flies one episode from the same initial condition."""
-    from swarmdeck.algos.classical import ClassicalPlanner
-    from swarmdeck.algos.configs import ClassicalConfig
-    from swarmdeck.env import make
-    from swarmdeck.env.render import record_episode, render_frames
-    from swarmdeck.evaluate import load_learner
-
-    written = []
-    for method in (*methods, "classical"):
-        env = make(scenario, n_envs=1, seed=777, auto_reset=False)
-        if method == "classical":
-            planner = ClassicalPlanner(ClassicalConfig(), env.config)
-            policy = planner.act
-        else:
-            learner, _ = load_learner(out / scenario / method / f"seed{seed}")
-            learner.begin(1)
-            policy = _acting(learner)
-
-        frames = record_episode(env, policy)
-        path = images / f"{image_tag(scenario, report)}-trajectories-{method}.png"
-        render_frames(frames, env.config, path, title=f"{scenario}, {method}: one episode")
-        written.append(path)
-    return written
 
 
 def _compare(rows: dict[str, Any], a: str, b: str) -> list[str]:
@@ -200,12 +348,13 @@ def _verdicts(rows: dict[str, Any]) -> str:
     """The scenario's verdict line: learners against each other and against the planner."""
     learned = [m for m in METHODS if m in rows]
     verdicts: list[str] = []
-    if min(rows[m]["capture_rate"]["n"] for m in learned) < 2:
-        verdicts.append("with one seed, no comparison between the learners is claimed")
-    else:
-        for other in ("maddpg", "maddpg+local"):
-            if "cmd-maddpg" in rows and other in rows:
-                verdicts += _compare(rows, "cmd-maddpg", other)
+    for other in ("maddpg", "maddpg+local"):
+        if "cmd-maddpg" not in rows or other not in rows:
+            continue
+        if min(rows[m]["capture_rate"]["n"] for m in ("cmd-maddpg", other)) < 2:
+            verdicts.append(f"with one seed of cmd-maddpg or {other}, no comparison is claimed")
+        else:
+            verdicts += _compare(rows, "cmd-maddpg", other)
     best_classical = max(
         v["capture_rate"]["mean"] for k, v in rows.items() if k.startswith("classical")
     )
@@ -224,26 +373,36 @@ def _verdicts(rows: dict[str, Any]) -> str:
 
 def write_report(
     results: dict[str, Any],
+    collected: dict[str, dict[str, list[dict[str, Any]]]],
     args: argparse.Namespace,
-    command: str,
     images: dict[str, list[Path]],
     path: Path,
-    elapsed: float,
+    records: Path,
 ) -> None:
     """docs/results.md from the measured rows; the verdicts are computed, not written."""
+    every = [r for by_method in collected.values() for recs in by_method.values() for r in recs]
+    commands = sorted({r["command"] for r in every})
+    core_hours = sum(r["train"]["wall_s"] for r in every) / 3600
+    link = Path(os.path.relpath(records, path.parent)).as_posix()
     lines = [
         "# Reproduction results\n",
-        f"Produced by `{command}` in {elapsed / 60:.1f} min on this machine (2 CPU cores).",
+        "Written by `swarmdeck reproduce` from the records of "
+        f"{len(every)} training runs in [{link}/]({link}/), which these commands produced "
+        f"({core_hours:.1f} core-hours of training on this machine, 2 CPU cores, one core "
+        "per run):\n",
+        *(f"- `{c}`" for c in commands),
+        "",
         f"Budget: {args.episodes} training episodes per run (the paper's Table 1: 20,000), "
-        f"seeds {args.seeds}, {args.eval_episodes} evaluation episodes per seed.",
+        f"{args.eval_episodes} evaluation episodes per seed; the seeds column says how many "
+        "seeds each row averages.",
         "Each learner is trained with its defaults (docs/algorithms.md)"
         + (f" and the settings {args.set}" if args.set else "")
         + "; `maddpg+local` is MADDPG with CMD-MADDPG's global+local reward (the reward",
         "ablation). Each is evaluated with its",
         "deterministic policy on fresh seeded episodes; each table cell is the mean over seeds",
         "of the per-seed means, ± the 95 % interval over seeds. The classical planner is",
-        "evaluated on the same evaluation seeds. Trajectory pictures: seed "
-        f"{args.seeds[0]}'s policies from one initial condition (env seed 777).",
+        "evaluated on the same evaluation seeds. Trajectory pictures: each method's lowest",
+        f"seed, from one initial condition (env seed {TRAJECTORY_SEED}).",
         "What we tried, and how we read these results: [experiments.md](experiments.md).",
     ]
     siblings = sorted(
@@ -255,13 +414,14 @@ def write_report(
     for scenario, rows in results.items():
         lines += [
             f"## {scenario}\n",
-            "| method | capture rate | TEC | UAV-UAV conflicts | efficiency | reward | "
+            "| method | seeds | capture rate | TEC | UAV-UAV conflicts | efficiency | reward | "
             "decision ms | train wall s |",
-            "|---|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for method, row in rows.items():
             cells = [_cell(row[m]) for m in COLUMNS] + [_cell(row["train_wall_s"])]
-            lines.append(f"| {method} | " + " | ".join(cells) + " |")
+            n = row["capture_rate"]["n"]
+            lines.append(f"| {method} | {n} | " + " | ".join(cells) + " |")
         lines.append("")
         lines.append(_verdicts(rows))
         for image in images.get(scenario, []):
@@ -269,19 +429,37 @@ def write_report(
     path.write_text("\n".join(lines))
 
 
+def _command(args: argparse.Namespace) -> str:
+    return "swarmdeck reproduce " + " ".join(
+        [
+            f"--scenarios {' '.join(args.scenarios)}",
+            f"--seeds {' '.join(map(str, args.seeds))}",
+            f"--episodes {args.episodes}",
+            f"--eval-episodes {args.eval_episodes}",
+            f"--methods {' '.join(args.methods)}",
+            *(f"--set {pair}" for pair in args.set),
+        ]
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     """``swarmdeck reproduce``."""
     parser = argparse.ArgumentParser(prog="swarmdeck reproduce")
-    parser.add_argument("--scenarios", nargs="+", default=["3a2o", "5a5o", "7a5o", "10a5o"])
+    parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--episodes", type=int, default=20_000)
     parser.add_argument("--eval-episodes", type=int, default=200)
-    parser.add_argument("--out", default="runs/reproduce")
+    parser.add_argument("--out", default="runs/reproduce", help="checkpoints while training")
     parser.add_argument("--report", default="docs/results.md")
+    parser.add_argument(
+        "--records",
+        help="the finished runs' records (default: data/<report name>/ beside the report)",
+    )
+    parser.add_argument("--jobs", type=int, default=1, help="training runs at a time")
     parser.add_argument(
         "--resume",
         action="store_true",
-        help="continue each run from its checkpoint under --out (finished runs are kept)",
+        help="continue each unrecorded run from its checkpoint under --out",
     )
     parser.add_argument(
         "--methods", nargs="+", choices=list(METHODS), default=list(METHODS), metavar="METHOD"
@@ -297,6 +475,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.episodes < 1 or args.eval_episodes < 1:
         raise ValueError("episodes: expected integer >= 1")
+    if args.jobs < 1:
+        raise ValueError(f"jobs: expected integer >= 1, got {args.jobs}")
+    if any(s < 0 for s in args.seeds):
+        raise ValueError(f"seeds: expected integers >= 0, got {args.seeds}")
+    unknown = [s for s in args.scenarios if s not in SCENARIOS]
+    if unknown:
+        raise ValueError(f"scenarios: unknown {unknown}; known: {', '.join(SCENARIOS)}")
     types = {**field_types(EnvConfig), **field_types(CmdMaddpgConfig)}
     overrides = dict(parse_assignment(pair, types) for pair in args.set)
     env_fields = set(EnvConfig.__dataclass_fields__)
@@ -305,39 +490,25 @@ def main(argv: list[str] | None = None) -> int:
         learner_config(algo, {**overrides, **extra})
     for scenario in args.scenarios:
         scenario_config(scenario, **{k: v for k, v in overrides.items() if k in env_fields})
-    start = time.perf_counter()
     out, report = Path(args.out), Path(args.report)
+    records = Path(args.records) if args.records else report.parent / "data" / report.stem
+    units = [
+        Unit(scenario, method, seed, args.episodes, args.eval_episodes, overrides)
+        for scenario in args.scenarios
+        for seed in args.seeds
+        for method in args.methods
+    ]
+    run_units(units, out, records, args.resume, args.jobs, _command(args))
+    collected = collect(records, args.episodes, args.eval_episodes, overrides)
     images_dir = report.parent / "img"
     images_dir.mkdir(parents=True, exist_ok=True)
     results, images = {}, {}
-    for scenario in args.scenarios:
-        results[scenario] = run_scenario(
-            scenario,
-            args.seeds,
-            args.episodes,
-            args.eval_episodes,
-            out,
-            overrides,
-            args.methods,
-            args.resume,
-        )
-        images[scenario] = plot_scenario(
-            scenario, args.seeds, out, images_dir, args.methods, report
-        )
-        images[scenario] += plot_trajectories(
-            scenario, args.seeds[0], out, images_dir, args.methods, report
-        )
-    command = "swarmdeck reproduce " + " ".join(
-        [
-            f"--scenarios {' '.join(args.scenarios)}",
-            f"--seeds {' '.join(map(str, args.seeds))}",
-            f"--episodes {args.episodes}",
-            f"--eval-episodes {args.eval_episodes}",
-            f"--methods {' '.join(args.methods)}",
-            *(f"--set {pair}" for pair in args.set),
-        ]
-    )
-    write_report(results, args, command, images, report, time.perf_counter() - start)
+    for scenario, by_method in collected.items():
+        results[scenario] = tabulate(scenario, by_method, args.eval_episodes, overrides)
+        images[scenario] = plot_scenario(scenario, by_method, images_dir, report)
+        images[scenario] += plot_trajectories(scenario, by_method, overrides, images_dir, report)
+    write_report(results, collected, args, images, report, records)
+    out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1))
     finite = all(
         math.isfinite(row["reward"]["mean"]) for rows in results.values() for row in rows.values()
@@ -346,4 +517,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

@@ -1,66 +1,131 @@
-"""`swarmdeck reproduce` on a tiny budget: the report's tables, verdicts and pictures."""
+"""`swarmdeck reproduce` on a tiny budget: the report's tables, verdicts and pictures, and the
+records that let a grid grow over several calls."""
 
+import json
 from pathlib import Path
 
 import pytest
 
-from swarmdeck.reproduce import main
+from swarmdeck.reproduce import block_means, main
+
+TINY = ["--episodes", "2", "--eval-episodes", "2", "--set", "max_steps=10"]
 
 
-def test_tiny_reproduction_writes_the_report(tmp_path: Path) -> None:
+def _args(tmp_path: Path, *extra: str) -> list[str]:
+    return [
+        *extra,
+        *TINY,
+        "--out",
+        str(tmp_path / "runs"),
+        "--report",
+        str(tmp_path / "docs" / "results.md"),
+    ]
+
+
+def _rows(report: Path) -> dict[str, list[str]]:
+    """The table rows of a report by method: the cells after the method's name."""
+    rows = {}
+    for line in report.read_text().splitlines():
+        if line.startswith("| ") and not line.startswith("| method") and "---" not in line:
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            rows[cells[0]] = cells[1:]
+    return rows
+
+
+def test_tiny_reproduction_writes_the_report_and_its_records(tmp_path: Path) -> None:
     report = tmp_path / "docs" / "results.md"
-    (tmp_path / "docs" / "results-other.md").parent.mkdir(parents=True)
+    report.parent.mkdir(parents=True)
     (tmp_path / "docs" / "results-other.md").write_text("# another report\n")
     code = main(
-        [
+        _args(
+            tmp_path,
             "--scenarios",
             "3a2o",
             "--seeds",
             "0",
             "1",
-            "--episodes",
-            "2",
-            "--eval-episodes",
-            "2",
             "--methods",
             "maddpg",
             "cmd-maddpg",
-            "--set",
-            "max_steps=10",
-            "--out",
-            str(tmp_path / "runs"),
-            "--report",
-            str(report),
-        ]
+        )
     )
     assert code == 0
     text = report.read_text()
-    for row in (
-        "| maddpg |",
-        "| cmd-maddpg |",
-        "| classical (full information) |",
-        "| classical (incomplete information) |",
-    ):
-        assert row in text
-    assert "maddpg+local |" not in text  # only the methods asked for
+    rows = _rows(report)
+    assert set(rows) == {
+        "maddpg",
+        "cmd-maddpg",
+        "classical (full information)",
+        "classical (incomplete information)",
+    }  # only the methods asked for
+    assert all(cells[0] == "2" for cells in rows.values())  # two seeds in every row
     assert "--set max_steps=10" in text
     assert "[results-other.md](results-other.md)" in text
+    assert "[data/results/](data/results/)" in text
     assert "cmd-maddpg does" in text  # computed verdicts
     assert "than maddpg" in text
     for image in ("3a2o-tec.png", "3a2o-reward.png", "3a2o-trajectories-cmd-maddpg.png"):
         assert (tmp_path / "docs" / "img" / image).stat().st_size > 1000
 
+    record = json.loads((tmp_path / "docs/data/results/3a2o/cmd-maddpg/seed1.json").read_text())
+    assert record["spec"]["seed"] == 1
+    assert record["spec"]["episodes"] == 2
+    assert record["spec"]["overrides"] == {"max_steps": 10}
+    assert record["eval"]["episodes"] == 2
+    assert len(record["curves"]["tec"]) == 1  # two episodes make one block
+    assert record["trajectory"][0]["t"] == 0
+    assert len(record["trajectory"]) >= 2
+    assert "swarmdeck reproduce" in record["command"]
 
-def test_a_bad_environment_field_is_refused_before_training(tmp_path: Path) -> None:
-    with pytest.raises(ValueError, match="n_uavs"):
-        main(
-            [
-                "--set",
-                "n_uavs=0",
-                "--out",
-                str(tmp_path / "runs"),
-                "--report",
-                str(tmp_path / "r.md"),
-            ]
-        )
+
+def test_a_recorded_run_is_not_trained_again_and_seeds_accumulate(tmp_path: Path) -> None:
+    assert main(_args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "--methods", "maddpg")) == 0
+    record = tmp_path / "docs/data/results/3a2o/maddpg/seed0.json"
+    first = record.read_text()
+    # The checkpoints are gone, as on a fresh checkout: the record alone stands for the run.
+    for path in sorted((tmp_path / "runs").rglob("*"), reverse=True):
+        path.unlink() if path.is_file() else path.rmdir()
+    assert main(_args(tmp_path, "--scenarios", "3a2o", "--seeds", "1", "--methods", "maddpg")) == 0
+    assert record.read_text() == first
+    assert not (tmp_path / "runs/3a2o/maddpg/seed0").exists()
+    report = tmp_path / "docs" / "results.md"
+    assert _rows(report)["maddpg"][0] == "2"  # seed 0's record and seed 1's new run
+    text = report.read_text()
+    assert "--seeds 0 --episodes" in text
+    assert "--seeds 1 --episodes" in text
+
+    # A record of another budget is not this report's: a third call at 3 episodes sees none.
+    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "--methods", "maddpg")
+    args[args.index("--episodes") + 1] = "3"
+    assert main(args) == 0
+    assert _rows(report)["maddpg"][0] == "1"
+    assert json.loads(record.read_text())["spec"]["episodes"] == 3  # replaced by the new run
+
+
+def test_jobs_train_runs_in_parallel_processes(tmp_path: Path) -> None:
+    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "--methods", "maddpg")
+    assert main([*args, "--jobs", "2"]) == 0
+    for seed in (0, 1):
+        assert (tmp_path / f"docs/data/results/3a2o/maddpg/seed{seed}.json").exists()
+
+
+def test_block_means() -> None:
+    assert block_means([1.0, 3.0, 5.0], block=2) == [2.0, 5.0]
+    assert block_means([]) == []
+
+
+@pytest.mark.parametrize(
+    ("extra", "field"),
+    [
+        (["--set", "n_uavs=0"], "n_uavs"),
+        (["--jobs", "0"], "jobs"),
+        (["--scenarios", "4a4o"], "scenarios"),
+        (["--seeds", "-1"], "seeds"),
+    ],
+)
+def test_bad_arguments_are_refused_before_training(
+    tmp_path: Path, extra: list[str], field: str
+) -> None:
+    with pytest.raises(ValueError, match=field):
+        main([*extra, "--out", str(tmp_path / "runs"), "--report", str(tmp_path / "r.md")])
     assert not (tmp_path / "runs").exists()
