@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-dev
 
-.PHONY: test serve lint typecheck pytest bench-env bench-train docs clean frontend chromium
+.PHONY: test serve lint typecheck pytest bench-env bench-train reproduce docs clean frontend chromium
 
 # Create the virtualenv and install the project with its dev extras (re-run when pyproject changes).
 $(STAMP): pyproject.toml
@@ -77,6 +77,12 @@ bench-train: $(STAMP)
 	$(BIN)/python bench/train_throughput.py
 
 ## Regenerate the reference pages (docs/config.md, docs/metrics.md) from the code.
+## The paper's comparison (Table 1 budget, 5 seeds, every scenario) -> docs/results.md. Days
+## on 2 cores; it resumes from checkpoints and skips every run already recorded under
+## docs/data/results/, so it can be stopped and started again.
+reproduce: $(STAMP)
+	OMP_NUM_THREADS=1 $(BIN)/swarmdeck reproduce --resume --jobs $(or $(JOBS),2)
+
 docs: $(STAMP)
 	$(BIN)/python -m swarmdeck.docs docs
 
