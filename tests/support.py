@@ -1,12 +1,22 @@
-"""Helpers the test folders share: a free loopback port, and a fresh empty database."""
+"""Helpers the test folders share: a free loopback port, a fresh empty database, and a real
+backend process started and stopped."""
 
+import contextlib
+import os
 import secrets
+import signal
 import socket
-from collections.abc import Iterator
+import subprocess
+import sys
+import time
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 
+import httpx
 import psycopg
+
+ROOT = Path(__file__).resolve().parents[1]
 
 POSTGRES = "postgresql://postgres@127.0.0.1:5432/test"
 
@@ -34,3 +44,61 @@ def fresh_database(kind: str, folder: Path, prefix: str = "t") -> Iterator[str]:
     finally:
         with psycopg.connect(POSTGRES, autocommit=True) as connection:
             connection.execute(f"DROP SCHEMA {schema} CASCADE")
+
+
+def start_backend(
+    data_dir: Path,
+    log_path: Path,
+    env: Mapping[str, str],
+    *,
+    port: int | None = None,
+    workers: int = 0,
+    new_session: bool = True,
+    timeout: float = 60.0,
+) -> tuple["subprocess.Popen[bytes]", str]:
+    """``python -m backend`` on 127.0.0.1 (a free port unless ``port``) with ``workers``
+    local worker slots, its output appended to ``log_path``; returns the process and its URL
+    once /api/health answers. Fails with the log's tail if it exits or does not answer in
+    ``timeout`` s. ``new_session`` puts it in its own process group (``stop_group``)."""
+    port = port or free_port()
+    with log_path.open("ab") as log:
+        process = subprocess.Popen(
+            [
+                *(sys.executable, "-m", "backend", "--port", str(port)),
+                *("--data-dir", str(data_dir), "--workers", str(workers)),
+            ],
+            cwd=ROOT,
+            env=dict(env),
+            stdin=subprocess.DEVNULL,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=new_session,
+        )
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + timeout
+    while True:
+        if process.poll() is not None:
+            raise AssertionError(f"backend exited at start:\n{log_path.read_text()[-4000:]}")
+        with contextlib.suppress(httpx.HTTPError):
+            if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
+                return process, url
+        if time.monotonic() > deadline:
+            process.kill()
+            process.wait(10)
+            raise AssertionError(
+                f"backend not healthy after {timeout} s:\n{log_path.read_text()[-4000:]}"
+            )
+        time.sleep(0.1)
+
+
+def stop_group(process: "subprocess.Popen[bytes]", timeout: float = 40.0) -> None:
+    """SIGTERM to the process's group (its local workers and trainers too), then SIGKILL if
+    it lingers past ``timeout`` s."""
+    if process.poll() is not None:
+        return
+    os.killpg(process.pid, signal.SIGTERM)
+    try:
+        process.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait(timeout=timeout)

@@ -3,9 +3,6 @@
 import asyncio
 import json
 import os
-import signal
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -16,7 +13,7 @@ import pytest
 import websockets
 
 from tests.backend.conftest import USER_TOKEN, WORKER_TOKEN
-from tests.support import free_port
+from tests.support import start_backend, stop_group
 
 USER = {"Authorization": f"Bearer {USER_TOKEN}"}
 SMALL = {
@@ -32,7 +29,6 @@ SMALL = {
 @pytest.fixture
 def server(database_url: str, tmp_path: Path) -> Iterator[str]:
     """``swarmdeck serve`` with one local worker, on SQLite or PostgreSQL."""
-    port = free_port()
     env = {
         **os.environ,
         "SWARMDECK_ADMIN_TOKEN": USER_TOKEN,
@@ -41,44 +37,11 @@ def server(database_url: str, tmp_path: Path) -> Iterator[str]:
         "SWARMDECK_LEASE_S": "10",
         "OMP_NUM_THREADS": "1",
     }
-    log = (tmp_path / "server.log").open("w")
-    process = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "backend",
-            "--port",
-            str(port),
-            "--data",
-            str(tmp_path / "data"),
-            "--workers",
-            "1",
-        ],
-        env=env,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        start_new_session=True,
-    )
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
-                break
-        except httpx.HTTPError:
-            time.sleep(0.2)
-    else:
-        process.kill()
-        pytest.fail("server did not start: " + (tmp_path / "server.log").read_text())
+    process, url = start_backend(tmp_path / "data", tmp_path / "server.log", env, workers=1)
     try:
         yield url
     finally:
-        os.killpg(process.pid, signal.SIGTERM)
-        try:
-            process.wait(timeout=40)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-        log.close()
+        stop_group(process)
 
 
 def wait_for(url: str, run_id: int, statuses: set[str], timeout: float = 120) -> dict[str, Any]:

@@ -27,7 +27,7 @@ from websockets.sync.client import connect
 
 from db import Database
 from db.models import MetricPoint, Run, RunStatus
-from tests.support import free_port
+from tests.support import free_port, start_backend
 
 ADMIN_TOKEN = "fault-admin-token-" + "a" * 30
 WORKER_TOKEN = "fault-worker-token-" + "w" * 30
@@ -104,33 +104,11 @@ class Backend:
         self.http = httpx.Client(base_url=self.url, headers=ADMIN, timeout=10)
 
     def start(self, timeout: float = 60) -> None:
-        with self.log_path.open("ab") as log:
-            self.process = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "backend",
-                    "--port",
-                    str(self.port),
-                    "--data-dir",
-                    str(self.data_dir),
-                    "--workers",
-                    "0",
-                ],
-                env={**self.env, "DATABASE_URL": self.database_url},
-                stdin=subprocess.DEVNULL,
-                stdout=log,
-                stderr=subprocess.STDOUT,
-            )
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise AssertionError(f"backend exited at start:\n{tail(self.log_path)}")
-            with contextlib.suppress(httpx.HTTPError):
-                if httpx.get(f"{self.url}/api/health", timeout=1).status_code == 200:
-                    return
-            time.sleep(0.1)
-        raise AssertionError(f"backend not healthy after {timeout} s:\n{tail(self.log_path)}")
+        """Start it (again) on its port, in our process group: ``kill`` signals it alone."""
+        env = {**self.env, "DATABASE_URL": self.database_url}
+        self.process, _ = start_backend(
+            self.data_dir, self.log_path, env, port=self.port, new_session=False, timeout=timeout
+        )
 
     def kill(self) -> None:
         """SIGKILL, and wait until it is gone."""

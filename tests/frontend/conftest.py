@@ -1,20 +1,16 @@
 """Fixtures of the dashboard tests: the built front end, a real backend with a local worker,
 Debian's Chromium driven by Playwright, and the folder the screenshots go to."""
 
-from tests.support import free_port
 import os
 import shutil
-import signal
-import socket
 import subprocess
-import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
-import httpx
 import pytest
 from playwright.sync_api import Browser, sync_playwright
+
+from tests.support import start_backend, stop_group
 
 ROOT = Path(__file__).resolve().parents[2]
 FRONTEND = ROOT / "frontend"
@@ -67,13 +63,10 @@ def built_frontend(node_modules: Path) -> Path:
     return FRONTEND / "dist"
 
 
-
-
 @pytest.fixture(scope="module")
 def server(built_frontend: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """``python -m backend`` on SQLite with one local worker, serving the built dashboard."""
     folder = tmp_path_factory.mktemp("dashboard-server")
-    port = free_port()
     env = {
         **os.environ,
         "SWARMDECK_ADMIN_TOKEN": ADMIN_TOKEN,
@@ -82,44 +75,11 @@ def server(built_frontend: Path, tmp_path_factory: pytest.TempPathFactory) -> It
         "OMP_NUM_THREADS": "1",
     }
     env.pop("DATABASE_URL", None)
-    log = (folder / "server.log").open("w")
-    process = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "backend",
-            "--port",
-            str(port),
-            "--data-dir",
-            str(folder / "data"),
-            "--workers",
-            "1",
-        ],
-        env=env,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        start_new_session=True,
-    )
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
-                break
-        except httpx.HTTPError:
-            time.sleep(0.2)
-    else:
-        process.kill()
-        pytest.fail("server did not start: " + (folder / "server.log").read_text())
+    process, url = start_backend(folder / "data", folder / "server.log", env, workers=1)
     try:
         yield url
     finally:
-        os.killpg(process.pid, signal.SIGTERM)
-        try:
-            process.wait(timeout=40)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-        log.close()
+        stop_group(process)
 
 
 @pytest.fixture(scope="session")

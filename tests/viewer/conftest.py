@@ -5,7 +5,6 @@ import math
 import os
 import random
 import select
-import signal
 import subprocess
 import sys
 import time
@@ -18,7 +17,7 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.support import free_port
+from tests.support import start_backend, stop_group
 
 ADMIN_TOKEN = "viewer-admin-token-for-tests-" + "a" * 24
 WORKER_TOKEN = "viewer-worker-token-for-tests-" + "w" * 24
@@ -29,14 +28,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def stop_process(process: "subprocess.Popen[Any]", timeout: float = 20) -> None:
     """SIGTERM to the process group, then SIGKILL if it lingers."""
-    if process.poll() is not None:
-        return
-    os.killpg(process.pid, signal.SIGTERM)
-    try:
-        process.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(process.pid, signal.SIGKILL)
-        process.wait(timeout=timeout)
+    stop_group(process, timeout)
 
 
 @dataclass
@@ -88,7 +80,6 @@ class Backend:
 @contextmanager
 def running_backend(directory: Path) -> Iterator[Backend]:
     """``python -m backend --workers 0`` on a free loopback port, SQLite under directory."""
-    port = free_port()
     env = {
         key: value
         for key, value in os.environ.items()
@@ -97,34 +88,11 @@ def running_backend(directory: Path) -> Iterator[Backend]:
     env.update(
         SWARMDECK_ADMIN_TOKEN=ADMIN_TOKEN, SWARMDECK_WORKER_TOKEN=WORKER_TOKEN, OMP_NUM_THREADS="1"
     )
-    log_path = directory / "backend.log"
-    with log_path.open("w") as log:
-        process = subprocess.Popen(
-            [
-                *(sys.executable, "-m", "backend", "--port", str(port)),
-                *("--data-dir", str(directory / "data"), "--workers", "0"),
-            ],
-            cwd=ROOT,
-            env=env,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-        url = f"http://127.0.0.1:{port}"
-        try:
-            deadline = time.monotonic() + 60
-            while True:
-                try:
-                    if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    pass
-                if process.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError("backend did not start: " + log_path.read_text())
-                time.sleep(0.2)
-            yield Backend(url)
-        finally:
-            stop_process(process)
+    process, url = start_backend(directory / "data", directory / "backend.log", env)
+    try:
+        yield Backend(url)
+    finally:
+        stop_process(process)
 
 
 @pytest.fixture
