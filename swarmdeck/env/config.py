@@ -87,6 +87,13 @@ class EnvConfig:
         lo=0.0,
         hi=10.0,
     )
+    threat_ego_features: bool = spec(
+        False,
+        "Add to each UAV's observation, per threat zone, its offset in the UAV's own heading "
+        "frame (ahead, left) and the distance from the UAV to the zone's contact edge, zeros "
+        "outside the sensing range. The same information as threat_offsets, in the frame a "
+        "steering decision needs (docs/experiments.md); appended after the other parts.",
+    )
     target_position_noise: float = spec(
         0.05,
         "Standard deviation of the Gaussian noise on the fuzzy target positions that the "

@@ -65,6 +65,8 @@ def obs_layout(config: EnvConfig) -> dict[str, slice]:
         "threat_visible": K,
         "time": 1,
     }
+    if config.threat_ego_features:
+        sizes.update(threat_ego_offsets=2 * K, threat_edge_distance=K)
     layout, start = {}, 0
     for name, size in sizes.items():
         layout[name] = slice(start, start + size)
@@ -74,7 +76,7 @@ def obs_layout(config: EnvConfig) -> dict[str, slice]:
 
 def obs_dim(config: EnvConfig) -> int:
     """Length of one UAV's observation vector."""
-    return int(obs_layout(config)["time"].stop)
+    return max(part.stop for part in obs_layout(config).values())
 
 
 class StepKernel:
@@ -276,8 +278,10 @@ class StepKernel:
         own position, heading (cos, sin), speed / max | assigned target's fuzzy offset and
         distance | teammates' offsets and headings | every target's fuzzy offset (zero once
         captured), alive flag, is-mine flag | every threat zone's offset and visibility flag,
-        zeros outside the sensing range | elapsed fraction of the episode. No target heading
-        or speed is observed, nor any threat zone beyond the sensing range.
+        zeros outside the sensing range | elapsed fraction of the episode | with
+        ``threat_ego_features``, every threat zone's offset in the UAV's heading frame (ahead,
+        left) and the distance to its contact edge, zeros outside the sensing range. No target
+        heading or speed is observed, nor any threat zone beyond the sensing range.
         """
         c = self.config
         N, M, K = c.n_uavs, c.n_targets, c.n_threats
@@ -312,6 +316,15 @@ class StepKernel:
             visible.to(torch.float32).transpose(0, 1),
             (s["t"].to(torch.float32) / c.max_steps).expand(1, N, B),
         ]
+        if c.threat_ego_features:
+            cos, sin = heading[:, :, None]  # (N, 1, B) each
+            ahead = cos * threats[0] + sin * threats[1]  # (N, K, B)
+            left = cos * threats[1] - sin * threats[0]
+            edge = threats.square().sum(0).sqrt() - (c.threat_radius + c.uav_radius)
+            parts += [
+                rows(torch.stack((ahead, left)) * scale * visible),
+                (edge * scale * visible).transpose(0, 1),
+            ]
         return torch.cat(parts).permute(2, 1, 0).contiguous()
 
 

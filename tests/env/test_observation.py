@@ -1,5 +1,7 @@
 """Incomplete information: what a UAV sees, and what it does not."""
 
+import math
+
 import pytest
 import torch
 
@@ -74,3 +76,32 @@ def test_the_fuzzy_position_changes_every_step() -> None:
     env.step(act(HOVER))
     assert not torch.equal(first, env.fuzzy_target_pos)
     assert env.target_pos[0, 0].tolist() == pytest.approx([0.5, 0.5])
+
+
+def test_threat_ego_features_give_each_zone_ahead_left_and_edge_distance() -> None:
+    # UAV 0 heads north (pi/2); zone 0 lies 0.3 east of it (to its right), zone 1 out of range.
+    world = {
+        "uav_pos": [[0.0, 0.0], [-0.7, -0.7]],
+        "target_pos": [[0.8, 0.8], [-0.8, 0.8]],
+        "uav_heading": [math.pi / 2, 0.0],
+        "threat_pos": [[0.3, 0.0], [0.0, 0.9]],
+    }
+    env = hand_env(**world, threat_ego_features=True)
+    plain = hand_env(**world)
+    layout = obs_layout(env.config)
+    assert layout["time"] == obs_layout(plain.config)["time"]  # the other parts stay put
+    assert env.obs_dim == plain.obs_dim + 3 * 2
+    assert torch.equal(env.obs[..., : plain.obs_dim], plain.obs)
+    obs = env.obs[0, 0]
+    ahead_left = part(obs, env, "threat_ego_offsets")  # all "ahead", then all "left"
+    assert ahead_left == pytest.approx([0.0, 0.0, -0.3, 0.0], abs=1e-6)
+    reach = env.config.threat_radius + env.config.uav_radius
+    assert part(obs, env, "threat_edge_distance") == pytest.approx([0.3 - reach, 0.0], abs=1e-6)
+    # The same zone ahead and to the right of UAV 1, which now heads east from (0.1, 0.1).
+    env.place(
+        uav_pos=torch.tensor([[[0.0, 0.0], [0.1, 0.1]]]),
+        uav_heading=torch.tensor([[0.0, 0.0]]),
+    )
+    assert part(env.obs[0, 1], env, "threat_ego_offsets") == pytest.approx(
+        [0.2, 0.0, -0.1, 0.0], abs=1e-6
+    )
