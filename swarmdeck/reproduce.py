@@ -225,6 +225,9 @@ def _mean_over_seeds(reports: list[dict[str, Any]], metric: str) -> dict[str, fl
 
 
 def _cell(figure: dict[str, float]) -> str:
+    """Mean ± 95 % interval; a single seed has no interval, and shows none."""
+    if figure["n"] < 2:
+        return f"{figure['mean']:.3f}"
     return f"{figure['mean']:.3f} ± {figure['ci95']:.3f}"
 
 
@@ -392,17 +395,18 @@ def write_report(
         "per run):\n",
         *(f"- `{c}`" for c in commands),
         "",
-        f"Budget: {args.episodes} training episodes per run (the paper's Table 1: 20,000), "
+        f"Budget: {args.episodes:,} training episodes per run (the paper's Table 1: 20,000), "
         f"{args.eval_episodes} evaluation episodes per seed; the seeds column says how many "
         "seeds each row averages.",
         "Each learner is trained with its defaults (docs/algorithms.md)"
         + (f" and the settings {args.set}" if args.set else "")
-        + "; `maddpg+local` is MADDPG with CMD-MADDPG's global+local reward (the reward",
-        "ablation). Each is evaluated with its",
-        "deterministic policy on fresh seeded episodes; each table cell is the mean over seeds",
-        "of the per-seed means, ± the 95 % interval over seeds. The classical planner is",
-        "evaluated on the same evaluation seeds. Trajectory pictures: each method's lowest",
-        f"seed, from one initial condition (env seed {TRAJECTORY_SEED}).",
+        + "; `maddpg+local` is MADDPG with CMD-MADDPG's global+local reward (the reward "
+        "ablation). Each is evaluated with its deterministic policy on fresh seeded episodes; "
+        "each table cell is the mean over seeds of the per-seed means, ± the 95 % interval "
+        "over seeds (none for one seed). The classical planner is evaluated on the same "
+        "evaluation seeds. Trajectory pictures: each method's lowest seed, from one initial "
+        "condition "
+        f"(env seed {TRAJECTORY_SEED}).",
         "What we tried, and how we read these results: [experiments.md](experiments.md).",
     ]
     siblings = sorted(
