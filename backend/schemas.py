@@ -175,9 +175,25 @@ class ShareCreate(Strict):
 
 
 class ShareOut(BaseModel):
+    id: int = Field(description="The link's id, for listing and revoking it.")
     token: str = Field(description="Read-only bearer token for this experiment.")
     url: str = Field(examples=["http://127.0.0.1:8000/s/3q2Y..."])
     expires_at: float | None = Field(None, description="UNIX seconds; null: until revoked")
+
+
+class ShareLinkOut(BaseModel):
+    """A share link as listed: the server keeps only its token's hash, so the URL is shown
+    only once, when the link is made."""
+
+    id: int
+    created_at: float = Field(description="UNIX seconds")
+    expires_at: float | None = Field(None, description="UNIX seconds; null: until revoked")
+    revoked: bool
+    active: bool = Field(description="Neither revoked nor expired: the link opens the experiment.")
+
+
+class ShareList(BaseModel):
+    items: list[ShareLinkOut] = Field(description="Newest first.")
 
 
 class Series(BaseModel):

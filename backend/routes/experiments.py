@@ -13,11 +13,14 @@ from backend.context import ERRORS, AppContext, Ctx, ExperimentId, Reader, Write
 from backend.routes.runs import new_run
 from backend.runconfig import ConfigError, resolve
 from backend.schemas import (
+    MAX_INT,
     ExperimentCreate,
     ExperimentOut,
     ExperimentPage,
     RunCreate,
     ShareCreate,
+    ShareLinkOut,
+    ShareList,
     ShareOut,
 )
 from db.models import Experiment, Run, ShareLink
@@ -117,16 +120,64 @@ def share(
     with ctx.db.write() as session:
         if session.get(Experiment, experiment_id) is None:
             raise not_found(f"experiment {experiment_id}")
-        session.add(
-            ShareLink(
-                experiment_id=experiment_id,
-                token_hash=auth.digest(token),
-                created_at=now,
-                revoked=False,
-                expires_at=expires,
-            )
+        link = ShareLink(
+            experiment_id=experiment_id,
+            token_hash=auth.digest(token),
+            created_at=now,
+            revoked=False,
+            expires_at=expires,
         )
-    return ShareOut(token=token, url=f"{ctx.settings.base_url}/s/{token}", expires_at=expires)
+        session.add(link)
+        session.flush()
+        link_id = link.id
+    return ShareOut(
+        id=link_id, token=token, url=f"{ctx.settings.base_url}/s/{token}", expires_at=expires
+    )
+
+
+@router.get("/api/experiments/{experiment_id}/shares", response_model=ShareList, responses=ERRORS)
+def list_shares(experiment_id: ExperimentId, _: Writer, ctx: Ctx) -> ShareList:
+    """Every share link of this experiment, newest first, revoked and expired ones too: so
+    that a link made in any browser can be revoked from any other."""
+    now = time.time()
+    with ctx.db.read() as session:
+        if session.get(Experiment, experiment_id) is None:
+            raise not_found(f"experiment {experiment_id}")
+        links = session.scalars(
+            select(ShareLink)
+            .where(ShareLink.experiment_id == experiment_id)
+            .order_by(ShareLink.id.desc())
+        ).all()
+        return ShareList(
+            items=[
+                ShareLinkOut(
+                    id=link.id,
+                    created_at=link.created_at,
+                    expires_at=link.expires_at,
+                    revoked=link.revoked,
+                    active=not link.revoked and (link.expires_at is None or link.expires_at > now),
+                )
+                for link in links
+            ]
+        )
+
+
+@router.delete(
+    "/api/experiments/{experiment_id}/shares/{share_id}", status_code=204, responses=ERRORS
+)
+def revoke_share_by_id(
+    experiment_id: ExperimentId,
+    share_id: Annotated[int, PathParam(ge=1, le=MAX_INT, description="A share link's id")],
+    _: Writer,
+    ctx: Ctx,
+) -> Response:
+    """Revoke a share link by its id (as listed): its token stops working at once."""
+    with ctx.db.write() as session:
+        link = session.get(ShareLink, share_id)
+        if link is None or link.experiment_id != experiment_id:
+            raise not_found(f"share link {share_id}")
+        link.revoked = True
+    return Response(status_code=204)
 
 
 @router.delete("/api/experiments/{experiment_id}/share/{token}", status_code=204, responses=ERRORS)

@@ -25,26 +25,29 @@ def allowed_methods(request: Request) -> set[str]:
     return allowed
 
 
-def _page(ctx: AppContext) -> Response:
+def _page(ctx: AppContext, status_code: int = 200) -> Response:
+    """The dashboard's page. Browsers revalidate it every time (``no-cache``): a share
+    link's page must not come from a cache once the link is revoked."""
     index = ctx.settings.frontend_dir / "index.html"
     if index.exists():
-        return FileResponse(index)
+        return FileResponse(index, status_code=status_code, headers={"Cache-Control": "no-cache"})
     return HTMLResponse(
         "<!doctype html><title>swarmdeck</title><p>The dashboard is not built. "
         "<code>make serve</code> builds it; the API is at <a href='/docs'>/docs</a>.",
-        status_code=503,
+        status_code=503 if status_code == 200 else status_code,
     )
 
 
 @router.get("/s/{token}")
 def shared_page(token: str, request: Request, ctx: Ctx) -> Response:
-    """The dashboard, opened read-only; an unknown, revoked or expired link is a 404."""
+    """The dashboard, opened read-only. An unknown, revoked or expired link is a 404 whose
+    body is still the dashboard, which then says that the link does not work."""
     try:
         found = ctx.check_token(client_of(request), token) if len(token) <= 100 else None
     except HTTPException as error:
         return JSONResponse({"detail": error.detail}, status_code=429, headers=error.headers)
     if found is None or found.kind != "share":
-        return JSONResponse({"detail": "share link not found"}, status_code=404)
+        return _page(ctx, 404)
     return _page(ctx)
 
 

@@ -76,7 +76,7 @@ def obs_layout(config: EnvConfig) -> dict[str, slice]:
 
 def obs_dim(config: EnvConfig) -> int:
     """Length of one UAV's observation vector."""
-    return max(part.stop for part in obs_layout(config).values())
+    return max(int(part.stop) for part in obs_layout(config).values())
 
 
 class StepKernel:

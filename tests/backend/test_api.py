@@ -1,12 +1,15 @@
 """Every route, success and failure, on SQLite and on PostgreSQL."""
 
 import json
+import time
 from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import update
 from starlette.websockets import WebSocketDisconnect
 
+from db.models import ShareLink
 from tests.backend.conftest import TINY, USER, WORKER
 
 
@@ -56,6 +59,8 @@ PROTECTED = [
     ("GET", "/api/experiments/1", None),
     ("POST", "/api/experiments/1/share", None),
     ("DELETE", "/api/experiments/1/share/abc", None),
+    ("GET", "/api/experiments/1/shares", None),
+    ("DELETE", "/api/experiments/1/shares/1", None),
     ("GET", "/api/schema", None),
     ("POST", "/api/worker/claim", {"worker_id": "w"}),
     ("POST", "/api/worker/runs/1/heartbeat", {"attempt": 1, "worker_id": "w"}),
@@ -338,6 +343,54 @@ def test_share_token_reads_its_experiment_and_cannot_write(client: TestClient) -
     )
     assert revoked.status_code == 204
     assert client.get(f"/api/experiments/{experiment['id']}", headers=share).status_code == 401
+
+
+def test_share_links_are_listed_and_revoked_by_id(client: TestClient) -> None:
+    body = {"name": "shared", "algos": ["maddpg"], "seeds": [0], "config": TINY}
+    experiment = client.post("/api/experiments", json=body, headers=USER).json()
+    other = client.post("/api/experiments", json=body, headers=USER).json()
+    shares = f"/api/experiments/{experiment['id']}/shares"
+    assert client.get(shares, headers=USER).json() == {"items": []}
+    forever = client.post(f"/api/experiments/{experiment['id']}/share", headers=USER).json()
+    day = client.post(
+        f"/api/experiments/{experiment['id']}/share",
+        json={"expires_in_s": 86_400},
+        headers=USER,
+    ).json()
+    listed = client.get(shares, headers=USER).json()["items"]
+    assert [link["id"] for link in listed] == [day["id"], forever["id"]]  # newest first
+    assert [link["active"] for link in listed] == [True, True]
+    assert listed[0]["expires_at"] == day["expires_at"]
+    assert listed[1]["expires_at"] is None
+    assert "token" not in listed[0]  # only the hash is kept: the URL is shown once
+
+    reader = {"Authorization": f"Bearer {forever['token']}"}
+    assert client.get(shares, headers=reader).status_code == 403  # a share link lists none
+    assert client.delete(f"{shares}/{day['id']}", headers=reader).status_code == 403
+    # A link of another experiment, an unknown link, an unknown experiment: 404, and nothing
+    # is revoked.
+    assert (
+        client.delete(
+            f"/api/experiments/{other['id']}/shares/{forever['id']}", headers=USER
+        ).status_code
+        == 404
+    )
+    assert client.delete(f"{shares}/999999", headers=USER).status_code == 404
+    assert client.get("/api/experiments/999999/shares", headers=USER).status_code == 404
+    assert client.get(f"/api/experiments/{experiment['id']}", headers=reader).status_code == 200
+
+    assert client.delete(f"{shares}/{forever['id']}", headers=USER).status_code == 204
+    assert client.get(f"/api/experiments/{experiment['id']}", headers=reader).status_code == 401
+    db = client.app.state.db  # type: ignore[attr-defined]
+    with db.write() as session:  # the one-day link expires
+        session.execute(
+            update(ShareLink).where(ShareLink.id == day["id"]).values(expires_at=time.time() - 1)
+        )
+    listed = client.get(shares, headers=USER).json()["items"]
+    assert [(link["revoked"], link["active"]) for link in listed] == [(False, False), (True, False)]
+    bad = client.delete(f"{shares}/0", headers=USER)
+    assert bad.status_code == 422
+    assert ["path", "share_id"] in [e["loc"] for e in bad.json()["detail"]]
 
 
 def test_tokens_keep_to_their_roles(client: TestClient) -> None:

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from swarmdeck.env import make
+from swarmdeck.env.core import UAVSwarmEnv
 from swarmdeck.env.dynamics import obs_layout
 from tests.env.conftest import HOVER, act, hand_env
 
@@ -80,14 +81,16 @@ def test_the_fuzzy_position_changes_every_step() -> None:
 
 def test_threat_ego_features_give_each_zone_ahead_left_and_edge_distance() -> None:
     # UAV 0 heads north (pi/2); zone 0 lies 0.3 east of it (to its right), zone 1 out of range.
-    world = {
-        "uav_pos": [[0.0, 0.0], [-0.7, -0.7]],
-        "target_pos": [[0.8, 0.8], [-0.8, 0.8]],
-        "uav_heading": [math.pi / 2, 0.0],
-        "threat_pos": [[0.3, 0.0], [0.0, 0.9]],
-    }
-    env = hand_env(**world, threat_ego_features=True)
-    plain = hand_env(**world)
+    def world(**overrides: bool) -> UAVSwarmEnv:
+        return hand_env(
+            [[0.0, 0.0], [-0.7, -0.7]],
+            [[0.8, 0.8], [-0.8, 0.8]],
+            uav_heading=[math.pi / 2, 0.0],
+            threat_pos=[[0.3, 0.0], [0.0, 0.9]],
+            **overrides,
+        )
+
+    env, plain = world(threat_ego_features=True), world()
     layout = obs_layout(env.config)
     assert layout["time"] == obs_layout(plain.config)["time"]  # the other parts stay put
     assert env.obs_dim == plain.obs_dim + 3 * 2

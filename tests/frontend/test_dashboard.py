@@ -204,10 +204,24 @@ def test_launch_watch_compare_share(server: str, browser: Browser, artifacts: Pa
     )
     assert refused == [403, 403, 403, 403, 403]
 
-    # Revoking the link ends the guest's access.
-    page.locator("button.share-revoke").first.click()
-    page.get_by_role("button", name="Revoke link").click()
+    # Another browser of the same user lists the link without its URL (the server keeps
+    # only its hash) and revokes it; that ends the guest's access.
+    elsewhere = new_context(browser)
+    other = elsewhere.new_page()
+    other.goto(f"{server}/experiments/{experiment_id}#token={ADMIN_TOKEN}")
+    listed = other.locator("#share-panel li .share-elsewhere")
+    expect(listed).to_have_count(1)
+    expect(other.locator("#share-panel")).to_have_attribute("open", "")
+    expect(other.locator("input.share-url")).to_have_count(0)
+    other.locator("button.share-revoke").first.click()
+    other.get_by_role("button", name="Revoke link").click()
+    expect(listed).to_have_count(0)
+    expect(other.locator(".share-inactive")).to_have_text("1 revoked or expired link not shown.")
+    elsewhere.close()
+    page.reload()  # the browser that made it forgets its URL
+    expect(page.locator(".share-inactive")).to_have_text("1 revoked or expired link not shown.")
     expect(page.locator("input.share-url")).to_have_count(0)
+    assert page.evaluate(f"localStorage.getItem('swarmdeck.shares.{experiment_id}')") == "[]"
     shared.goto(share_url)
     expect(shared.get_by_role("heading", name="This share link does not work")).to_be_visible()
     shared.screenshot(path=artifacts / "08-shared-revoked.png")
@@ -215,8 +229,13 @@ def test_launch_watch_compare_share(server: str, browser: Browser, artifacts: Pa
     # The only failed requests: the launch the server refused (422), the revoked link's (401).
     expected = ("status of 422", "status of 401")
     assert not [e for e in errors if not e.endswith(expected) and "422" not in e], errors
-    # The guest's: the writes refused above (403) and the revoked link (401).
-    guest_expected = ("status of 403 (Forbidden)", "status of 401 (Unauthorized)")
+    # The guest's: the writes refused above (403), the revoked link's page (404, the page
+    # that says so) and its API calls (401).
+    guest_expected = (
+        "status of 403 (Forbidden)",
+        "status of 404 (Not Found)",
+        "status of 401 (Unauthorized)",
+    )
     assert not [e for e in guest_errors if not e.endswith(guest_expected)], guest_errors
     guest.close()
 

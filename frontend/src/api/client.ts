@@ -19,6 +19,7 @@ export type ExperimentCreate = Schemas["ExperimentCreate"];
 export type MetricsOut = Schemas["MetricsOut"];
 export type TrajectoriesOut = Schemas["TrajectoriesOut"];
 export type ShareOut = Schemas["ShareOut"];
+export type ShareLinkOut = Schemas["ShareLinkOut"];
 
 /** GET /api/whoami (the route declares no response model, so its shape is declared here). */
 export interface WhoAmI {

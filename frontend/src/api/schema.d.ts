@@ -86,6 +86,47 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/experiments/{experiment_id}/shares": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Shares
+         * @description Every share link of this experiment, newest first, revoked and expired ones too: so
+         *     that a link made in any browser can be revoked from any other.
+         */
+        get: operations["list_shares_api_experiments__experiment_id__shares_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/experiments/{experiment_id}/shares/{share_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        post?: never;
+        /**
+         * Revoke Share By Id
+         * @description Revoke a share link by its id (as listed): its token stops working at once.
+         */
+        delete: operations["revoke_share_by_id_api_experiments__experiment_id__shares__share_id__delete"];
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/health": {
         parameters: {
             query?: never;
@@ -909,6 +950,40 @@ export interface components {
              */
             expires_in_s?: number | null;
         };
+        /**
+         * ShareLinkOut
+         * @description A share link as listed: the server keeps only its token's hash, so the URL is shown
+         *     only once, when the link is made.
+         */
+        ShareLinkOut: {
+            /**
+             * Active
+             * @description Neither revoked nor expired: the link opens the experiment.
+             */
+            active: boolean;
+            /**
+             * Created At
+             * @description UNIX seconds
+             */
+            created_at: number;
+            /**
+             * Expires At
+             * @description UNIX seconds; null: until revoked
+             */
+            expires_at?: number | null;
+            /** Id */
+            id: number;
+            /** Revoked */
+            revoked: boolean;
+        };
+        /** ShareList */
+        ShareList: {
+            /**
+             * Items
+             * @description Newest first.
+             */
+            items: components["schemas"]["ShareLinkOut"][];
+        };
         /** ShareOut */
         ShareOut: {
             /**
@@ -916,6 +991,11 @@ export interface components {
              * @description UNIX seconds; null: until revoked
              */
             expires_at?: number | null;
+            /**
+             * Id
+             * @description The link's id, for listing and revoking it.
+             */
+            id: number;
             /**
              * Token
              * @description Read-only bearer token for this experiment.
@@ -1303,6 +1383,154 @@ export interface operations {
                 /** @description An experiment's id */
                 experiment_id: number;
                 token: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            204: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Missing or unknown token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description The token may not do this (a share link writing, a user as worker) */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description No such run or experiment (or not visible to this token) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description The body is over the size limit */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description A body that is not application/json */
+            415: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description Too many unknown tokens from this address; see Retry-After */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
+    list_shares_api_experiments__experiment_id__shares_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description An experiment's id */
+                experiment_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ShareList"];
+                };
+            };
+            /** @description Missing or unknown token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description The token may not do this (a share link writing, a user as worker) */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description No such run or experiment (or not visible to this token) */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description The body is over the size limit */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description A body that is not application/json */
+            415: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description Too many unknown tokens from this address; see Retry-After */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
+    revoke_share_by_id_api_experiments__experiment_id__shares__share_id__delete: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description An experiment's id */
+                experiment_id: number;
+                /** @description A share link's id */
+                share_id: number;
             };
             cookie?: never;
         };

@@ -1,17 +1,17 @@
 /**
  * Share links of an experiment: create one (a read-only token in a /s/<token> URL), copy it,
- * open it, revoke it. The server cannot list an experiment's links (it keeps only their
- * hashes), so the links made from this browser are remembered in localStorage to be revoked.
+ * open it, revoke it. The server lists every link of the experiment, so a link made in any
+ * browser can be revoked from any other; it keeps only the tokens' hashes, though, so a
+ * link's URL is shown only where it was made, remembered there in localStorage.
  */
 
-import { type ExperimentOut, api } from "../api/client.ts";
+import { type ExperimentOut, type ShareLinkOut, api } from "../api/client.ts";
 import { clear, confirmDialog, fmtAgo, h, toast } from "../ui/dom.ts";
 
 interface Kept {
+  id: number;
   token: string;
   url: string;
-  created: number;
-  expires?: number | null;
 }
 
 const EXPIRIES: [string, string][] = [
@@ -28,7 +28,7 @@ function key(experimentId: number): string {
 function readKept(experimentId: number): Kept[] {
   try {
     const raw = JSON.parse(localStorage.getItem(key(experimentId)) ?? "[]") as unknown;
-    return Array.isArray(raw) ? raw.filter((k): k is Kept => typeof k?.token === "string" && typeof k?.url === "string") : [];
+    return Array.isArray(raw) ? raw.filter((k): k is Kept => typeof k?.id === "number" && typeof k?.url === "string") : [];
   } catch {
     return [];
   }
@@ -38,7 +38,7 @@ function writeKept(experimentId: number, links: Kept[]): void {
   try {
     localStorage.setItem(key(experimentId), JSON.stringify(links));
   } catch {
-    // not kept: the link still works, it just cannot be revoked from here later
+    // not kept: the link still works and is listed, only its URL is not shown here again
   }
 }
 
@@ -55,6 +55,7 @@ async function copy(text: string, input: HTMLInputElement): Promise<void> {
 
 export function sharePanel(experiment: ExperimentOut): HTMLElement {
   const list = h("ul", { class: "share-links", "aria-label": "Share links" });
+  const inactive = h("p", { class: "muted share-inactive" });
   const create = h("button", { type: "button", class: "primary", id: "share-create" }, "Create share link");
   const expiry = h("select", { id: "share-expiry", "aria-label": "The link works" }, ...EXPIRIES.map(([v, t]) => h("option", { value: v }, t)));
   const panel = h(
@@ -67,32 +68,50 @@ export function sharePanel(experiment: ExperimentOut): HTMLElement {
       h("p", { class: "muted" }, "A share link opens this comparison read-only: the data, no launch, cancel or share controls. Anyone with the link can read it until you revoke it."),
       h("div", { class: "row" }, create, h("label", { class: "field inline" }, h("span", {}, "works"), expiry)),
       list,
+      inactive,
     ),
   );
 
-  function render(): void {
-    const links = readKept(experiment.id);
-    clear(
-      list,
-      ...links.map((link) => {
-        const input = h("input", { type: "text", readonly: true, value: link.url, class: "mono share-url", "aria-label": "Share link", onfocus: (e: Event) => (e.target as HTMLInputElement).select() });
-        return h(
-          "li",
-          { "data-token": link.token },
-          input,
-          h("button", { type: "button", class: "share-copy", onclick: () => void copy(link.url, input) }, "Copy"),
-          h("a", { class: "button", href: link.url, target: "_blank", rel: "noopener" }, "Open"),
-          h("button", { type: "button", class: "danger share-revoke", onclick: () => void revoke(link) }, "Revoke"),
-          h("span", { class: "muted" }, ` made ${fmtAgo(link.created)}`, link.expires ? `, expires ${new Date(link.expires * 1000).toLocaleString()}` : ", until revoked"),
-        );
-      }),
+  function row(link: ShareLinkOut, kept: Kept | undefined): HTMLElement {
+    const when = [` made ${fmtAgo(link.created_at)}`, link.expires_at ? `, expires ${new Date(link.expires_at * 1000).toLocaleString()}` : ", until revoked"];
+    const revokeButton = h("button", { type: "button", class: "danger share-revoke", onclick: () => void revoke(link) }, "Revoke");
+    if (!kept) {
+      return h("li", { "data-share": String(link.id) }, h("span", { class: "share-elsewhere" }, `Link #${link.id}, made in another browser (its URL is shown only there)`), revokeButton, h("span", { class: "muted" }, ...when));
+    }
+    const input = h("input", { type: "text", readonly: true, value: kept.url, class: "mono share-url", "aria-label": "Share link", onfocus: (e: Event) => (e.target as HTMLInputElement).select() });
+    return h(
+      "li",
+      { "data-share": String(link.id), "data-token": kept.token },
+      input,
+      h("button", { type: "button", class: "share-copy", onclick: () => void copy(kept.url, input) }, "Copy"),
+      h("a", { class: "button", href: kept.url, target: "_blank", rel: "noopener" }, "Open"),
+      revokeButton,
+      h("span", { class: "muted" }, ...when),
     );
   }
 
-  async function revoke(link: Kept): Promise<void> {
+  async function render(): Promise<number> {
+    let links: ShareLinkOut[];
+    try {
+      links = (await api.get("/api/experiments/{experiment_id}/shares", { path: { experiment_id: experiment.id } })).items;
+    } catch (error) {
+      clear(list, h("li", { class: "muted" }, `Could not list the share links: ${error instanceof Error ? error.message : String(error)}`));
+      return 0;
+    }
+    const kept = new Map(readKept(experiment.id).map((k) => [k.id, k]));
+    const active = links.filter((link) => link.active);
+    // Forget the URLs of links that were revoked or expired, wherever that happened.
+    writeKept(experiment.id, [...kept.values()].filter((k) => active.some((link) => link.id === k.id)));
+    clear(list, ...active.map((link) => row(link, kept.get(link.id))));
+    const gone = links.length - active.length;
+    inactive.textContent = gone ? `${gone} revoked or expired link${gone === 1 ? "" : "s"} not shown.` : "";
+    return active.length;
+  }
+
+  async function revoke(link: ShareLinkOut): Promise<void> {
     if (!(await confirmDialog("Revoke this link? Anyone who has it loses access at once.", "Revoke link"))) return;
     try {
-      await api.delete("/api/experiments/{experiment_id}/share/{token}", { path: { experiment_id: experiment.id, token: link.token } });
+      await api.delete("/api/experiments/{experiment_id}/shares/{share_id}", { path: { experiment_id: experiment.id, share_id: link.id } });
       toast("Link revoked");
     } catch (error) {
       const status = (error as { status?: number }).status;
@@ -101,8 +120,7 @@ export function sharePanel(experiment: ExperimentOut): HTMLElement {
         return;
       }
     }
-    writeKept(experiment.id, readKept(experiment.id).filter((k) => k.token !== link.token));
-    render();
+    await render();
   }
 
   create.addEventListener("click", async () => {
@@ -112,8 +130,8 @@ export function sharePanel(experiment: ExperimentOut): HTMLElement {
         path: { experiment_id: experiment.id },
         body: { expires_in_s: expiry.value ? Number(expiry.value) : null },
       });
-      writeKept(experiment.id, [{ token: out.token, url: out.url, created: Date.now() / 1000, expires: out.expires_at }, ...readKept(experiment.id)]);
-      render();
+      writeKept(experiment.id, [{ id: out.id, token: out.token, url: out.url }, ...readKept(experiment.id)]);
+      await render();
       list.querySelector<HTMLInputElement>("input")?.focus();
       toast("Share link created");
     } catch (error) {
@@ -122,7 +140,8 @@ export function sharePanel(experiment: ExperimentOut): HTMLElement {
       create.disabled = false;
     }
   });
-  render();
-  if (readKept(experiment.id).length) panel.open = true;
+  void render().then((active) => {
+    if (active) panel.open = true;
+  });
   return panel;
 }
