@@ -269,7 +269,9 @@ def image_tag(scenario: str, report: Path) -> str:
     suffix = report.stem.removeprefix("results").lstrip("-")
     if not suffix:
         return scenario
-    return suffix if suffix.startswith(scenario) else f"{suffix}-{scenario}"
+    if suffix.startswith(scenario) and suffix != scenario:  # results-3a2o-table1.md
+        return suffix
+    return f"{suffix}-{scenario}"  # results-5a5o.md's 5a5o is not results.md's
 
 
 def plot_scenario(

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from swarmdeck.reproduce import block_means, main
+from swarmdeck.reproduce import block_means, image_tag, main
 
 TINY = ["--episodes", "2", "--eval-episodes", "2", "--set", "max_steps=10"]
 
@@ -107,6 +107,18 @@ def test_jobs_train_runs_in_parallel_processes(tmp_path: Path) -> None:
     assert main([*args, "--jobs", "2"]) == 0
     for seed in (0, 1):
         assert (tmp_path / f"docs/data/results/3a2o/maddpg/seed{seed}.json").exists()
+
+
+def test_two_reports_never_share_a_picture() -> None:
+    tags = {
+        image_tag(scenario, Path(report))
+        for scenario in ("3a2o", "5a5o")
+        for report in ("results.md", "results-5a5o.md", "results-3a2o-table1.md", "results-ego.md")
+    }
+    assert len(tags) == 8
+    assert image_tag("3a2o", Path("docs/results.md")) == "3a2o"
+    assert image_tag("3a2o", Path("docs/results-3a2o-table1.md")) == "3a2o-table1"
+    assert image_tag("5a5o", Path("docs/results-5a5o.md")) == "5a5o-5a5o"
 
 
 def test_block_means() -> None:
