@@ -16,6 +16,12 @@ from db.models import MetricPoint, TrajectoryFrame
 router = APIRouter(tags=["metrics"])
 
 
+class CSVResponse(PlainTextResponse):
+    """A CSV body, documented as ``text/csv`` in the OpenAPI schema."""
+
+    media_type = "text/csv"
+
+
 def stored_series(
     ctx: AppContext, run_id: int, names: list[str] | None
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -89,7 +95,7 @@ def metrics_json(run_id: RunId, who: Reader, ctx: Ctx) -> Response:
     )
 
 
-@router.get("/api/runs/{run_id}/metrics.csv", responses=ERRORS, response_class=PlainTextResponse)
+@router.get("/api/runs/{run_id}/metrics.csv", responses=ERRORS, response_class=CSVResponse)
 def metrics_csv(run_id: RunId, who: Reader, ctx: Ctx) -> Response:
     """Every stored point, one row per step, one column per series."""
     ctx.load_run(who, run_id)
@@ -106,9 +112,8 @@ def metrics_csv(run_id: RunId, who: Reader, ctx: Ctx) -> Response:
     for step in sorted(rows):
         row = rows[step]
         out.writerow([step, *("" if np.isnan(row.get(n, np.nan)) else repr(row[n]) for n in names)])
-    return Response(
+    return CSVResponse(
         buffer.getvalue(),
-        media_type="text/csv",
         headers={"Content-Disposition": f'attachment; filename="run-{run_id}-metrics.csv"'},
     )
 
