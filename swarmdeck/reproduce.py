@@ -164,7 +164,9 @@ def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -
     path = unit.record_path(records)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(_rounded(record), separators=(",", ":")))
+    # The spec stays exact (a rounded override would never match again); the rest is rounded.
+    rounded = {**_rounded(record), "spec": record["spec"]}
+    tmp.write_text(json.dumps(rounded, separators=(",", ":")))
     tmp.replace(path)
     return path
 

@@ -102,6 +102,17 @@ def test_a_recorded_run_is_not_trained_again_and_seeds_accumulate(tmp_path: Path
     assert json.loads(record.read_text())["spec"]["episodes"] == 3  # replaced by the new run
 
 
+def test_a_record_of_a_finely_set_field_matches_its_run_again(tmp_path: Path) -> None:
+    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "--methods", "maddpg")
+    args += ["--set", "actor_lr=0.000123456"]
+    assert main(args) == 0
+    record = tmp_path / "docs/data/results/3a2o/maddpg/seed0.json"
+    assert json.loads(record.read_text())["spec"]["overrides"]["actor_lr"] == 0.000123456
+    first = record.read_text()
+    assert main(args) == 0
+    assert record.read_text() == first  # matched, so not trained (and written) again
+
+
 def test_jobs_train_runs_in_parallel_processes(tmp_path: Path) -> None:
     args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "--methods", "maddpg")
     assert main([*args, "--jobs", "2"]) == 0
