@@ -32,6 +32,11 @@ ERRORS: dict[int | str, dict[str, Any]] = {
     415: {"description": "A body that is not application/json"},
     429: {"description": "Too many unknown tokens from this address; see Retry-After"},
 }
+#: The routes that validate a run config: ERRORS and the 422 that names the bad field.
+CONFIG_ERRORS: dict[int | str, dict[str, Any]] = {
+    **ERRORS,
+    422: {"description": "Invalid config; detail names the field"},
+}
 
 
 def not_found(what: str) -> HTTPException:

@@ -124,12 +124,8 @@ def record_trajectory(
 def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -> Path:
     """Train (or resume) one run, evaluate it, and write its record; returns the record's
     path. Runs in a worker process when ``--jobs`` > 1."""
-    import torch
-
     from swarmdeck.train import FileReporter, TrainSpec, train
 
-    if os.environ.get("SWARMDECK_REPRODUCE_WORKER"):
-        torch.set_num_threads(1)
     algo, extra = METHODS[unit.method]
     folder = unit.folder(out)
     spec = TrainSpec(
@@ -172,7 +168,10 @@ def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -
 
 
 def _worker_init() -> None:
-    os.environ["SWARMDECK_REPRODUCE_WORKER"] = "1"
+    """One torch thread per worker process: ``jobs`` runs share the cores."""
+    import torch
+
+    torch.set_num_threads(1)
 
 
 def run_units(

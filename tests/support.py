@@ -12,6 +12,7 @@ import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import httpx
 import psycopg
@@ -91,7 +92,7 @@ def start_backend(
         time.sleep(0.1)
 
 
-def stop_group(process: "subprocess.Popen[bytes]", timeout: float = 40.0) -> None:
+def stop_group(process: "subprocess.Popen[Any]", timeout: float = 40.0) -> None:
     """SIGTERM to the process's group (its local workers and trainers too), then SIGKILL if
     it lingers past ``timeout`` s."""
     if process.poll() is not None:

@@ -9,7 +9,16 @@ from sqlalchemy import func, select
 
 from backend import auth
 from backend.auth import Principal
-from backend.context import ERRORS, AppContext, Ctx, ExperimentId, Reader, Writer, not_found
+from backend.context import (
+    CONFIG_ERRORS,
+    ERRORS,
+    AppContext,
+    Ctx,
+    ExperimentId,
+    Reader,
+    Writer,
+    not_found,
+)
 from backend.routes.runs import new_run
 from backend.runconfig import ConfigError, resolve
 from backend.schemas import (
@@ -32,7 +41,7 @@ router = APIRouter(tags=["experiments"])
     "/api/experiments",
     status_code=201,
     response_model=ExperimentOut,
-    responses={**ERRORS, 422: {"description": "Invalid config; detail names the field"}},
+    responses=CONFIG_ERRORS,
 )
 def create_experiment(body: ExperimentCreate, _: Writer, ctx: Ctx) -> ExperimentOut:
     """A grid of runs: every algorithm x every seed, on one scenario and config."""

@@ -8,6 +8,7 @@ from sqlalchemy import func, select
 
 from backend import queue
 from backend.context import (
+    CONFIG_ERRORS,
     ERRORS,
     VIEWER_TTL_S,
     AppContext,
@@ -54,7 +55,7 @@ def new_run(
     "/api/runs",
     status_code=201,
     response_model=RunOut,
-    responses={**ERRORS, 422: {"description": "Invalid config; detail names the field"}},
+    responses=CONFIG_ERRORS,
 )
 def create_run(body: RunCreate, _: Writer, ctx: Ctx) -> RunOut:
     """Queue one run: algorithm + scenario + seed + config overrides."""

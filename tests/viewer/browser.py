@@ -28,7 +28,8 @@ import websockets.asyncio.client
 from backend.viewer.api import Api
 from backend.viewer.cli import LocalViserServer
 from backend.viewer.viewer import Viewer
-from tests.viewer.conftest import ADMIN_TOKEN, running_backend, stop_process
+from tests.support import stop_group
+from tests.viewer.conftest import ADMIN_TOKEN, running_backend
 
 CHROMIUM = Path("/usr/bin/chromium")
 
@@ -187,7 +188,7 @@ def screenshot(
                     ),
                 ).result()
         finally:
-            stop_process(process)  # its whole group: the zygote and GPU helpers too
+            stop_group(process, 20)  # its whole group: the zygote and GPU helpers too
 
 
 def _documentation_shot(out: Path) -> None:

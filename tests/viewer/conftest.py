@@ -26,11 +26,6 @@ WORKER = {"Authorization": f"Bearer {WORKER_TOKEN}"}
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def stop_process(process: "subprocess.Popen[Any]", timeout: float = 20) -> None:
-    """SIGTERM to the process group, then SIGKILL if it lingers."""
-    stop_group(process, timeout)
-
-
 @dataclass
 class Backend:
     url: str
@@ -92,7 +87,7 @@ def running_backend(directory: Path) -> Iterator[Backend]:
     try:
         yield Backend(url)
     finally:
-        stop_process(process)
+        stop_group(process, 20)
 
 
 @pytest.fixture
@@ -134,7 +129,7 @@ def running_viewer(backend: Backend, run_id: int, *extra: str) -> Iterator[str]:
             raise RuntimeError("viewer did not start:\n" + "".join(output))
         yield url
     finally:
-        stop_process(process)
+        stop_group(process, 20)
 
 
 def fake_episode(
