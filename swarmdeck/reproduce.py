@@ -9,7 +9,9 @@ Every finished training run leaves a *record*: one JSON file beside the report
 (``docs/data/<report>/<scenario>/<method>/seed<k>.json``) with its spec, its evaluation, its
 training curves and one recorded episode. Records are small enough to commit, a run whose
 record matches its spec is never trained again, and the report is written from every record
-of the asked budget. So a grid too large for one sitting grows over several: each call adds
+of the asked budget. The spec holds the run's configs with every default filled in, so a
+record made before a default changed matches nothing: it is reported as stale and left out.
+So a grid too large for one sitting grows over several: each call adds
 the runs it trains, and the report always covers all of them, with the seed count per row.
 """
 
@@ -45,7 +47,8 @@ COLUMNS = (*HEADLINE, "decision_ms")
 CURVE_BLOCK = 100
 #: The initial condition every method's recorded episode starts from (Fig. 7).
 TRAJECTORY_SEED = 777
-RECORD_VERSION = 1
+#: 2: the spec holds the run's full configs (1 held only the overrides).
+RECORD_VERSION = 2
 
 
 @dataclass
@@ -59,9 +62,30 @@ class Unit:
     eval_episodes: int
     overrides: dict[str, Any] = field(default_factory=dict)
 
+    def configs(self) -> dict[str, Any]:
+        """The run's algorithm and environment configs with every default filled in, so that
+        a record made before a default changed no longer stands for the run."""
+        algo, extra = METHODS[self.method]
+        overrides = {**self.overrides, **extra, "episodes": self.episodes}
+        config, env_overrides = learner_config(algo, overrides)
+        env = scenario_config(self.scenario, **env_overrides)
+        return {"algo": asdict(config), "env": asdict(env)}
+
     def spec(self) -> dict[str, Any]:
         """What a record must match to stand for this run."""
-        return {"version": RECORD_VERSION, **asdict(self)}
+        return {"version": RECORD_VERSION, **asdict(self), "configs": self.configs()}
+
+    @classmethod
+    def of(cls, spec: dict[str, Any]) -> "Unit":
+        """The unit a record's spec names (its configs are recomputed, not read)."""
+        return cls(
+            spec["scenario"],
+            spec["method"],
+            spec["seed"],
+            spec["episodes"],
+            spec["eval_episodes"],
+            spec["overrides"],
+        )
 
     def folder(self, out: Path) -> Path:
         """Where the run's checkpoint and metrics live while it trains."""
@@ -198,18 +222,33 @@ def collect(
 ) -> dict[str, dict[str, list[dict[str, Any]]]]:
     """Every record of this budget: {scenario: {method: [record, ...] by seed}}."""
     found: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    stale: list[Path] = []
     for path in sorted(records.glob("*/*/seed*.json")):
         record = json.loads(path.read_text())
         spec = record.get("spec", {})
-        if spec.get("version") != RECORD_VERSION or spec.get("method") not in METHODS:
+        if spec.get("method") not in METHODS:
             continue
-        if (spec["episodes"], spec["eval_episodes"], spec["overrides"]) != (
+        if (spec.get("episodes"), spec.get("eval_episodes"), spec.get("overrides")) != (
             episodes,
             eval_episodes,
             overrides,
         ):
             continue
+        try:
+            current = Unit.of(spec).spec()
+        except ValueError:  # a field that no longer exists, or a value now out of bounds
+            current = None
+        if spec != current:
+            stale.append(path)
+            continue
         found.setdefault(spec["scenario"], {}).setdefault(spec["method"], []).append(record)
+    if stale:
+        print(
+            f"reproduce: {len(stale)} record(s) of this budget were made under other defaults "
+            f"or an older record format, left out of the report (train them again with the "
+            f"same arguments): {', '.join(str(p) for p in stale)}",
+            file=sys.stderr,
+        )
     order = {name: i for i, name in enumerate(SCENARIOS)}
     return {
         scenario: {

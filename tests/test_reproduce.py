@@ -113,6 +113,34 @@ def test_a_record_of_a_finely_set_field_matches_its_run_again(tmp_path: Path) ->
     assert record.read_text() == first  # matched, so not trained (and written) again
 
 
+def test_a_record_made_under_other_defaults_is_trained_again_and_left_out(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "--methods", "maddpg")
+    assert main(args) == 0
+    seed0 = tmp_path / "docs/data/results/3a2o/maddpg/seed0.json"
+    seed1 = tmp_path / "docs/data/results/3a2o/maddpg/seed1.json"
+    record = json.loads(seed0.read_text())
+    assert record["spec"]["configs"]["env"]["max_steps"] == 10  # the override, resolved
+    assert record["spec"]["configs"]["algo"]["episodes"] == 2
+    assert record["spec"]["configs"]["algo"]["gamma"] == 0.95  # a default, filled in
+    # Both records as if made when capture_bonus defaulted to 5: neither stands for a run now.
+    for path in (seed0, seed1):
+        stale = json.loads(path.read_text())
+        stale["spec"]["configs"]["env"]["capture_bonus"] = 5.0
+        path.write_text(json.dumps(stale))
+    capsys.readouterr()
+
+    # Asked for seed 1 only: it is trained again; seed 0's stale record stays out of the table.
+    one = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "1", "--methods", "maddpg")
+    assert main(one) == 0
+    assert json.loads(seed1.read_text())["spec"]["configs"]["env"]["capture_bonus"] == 10.0
+    assert _rows(tmp_path / "docs" / "results.md")["maddpg"][0] == "1"
+    err = capsys.readouterr().err
+    assert "1 record(s) of this budget were made under other defaults" in err
+    assert str(seed0) in err
+
+
 def test_jobs_train_runs_in_parallel_processes(tmp_path: Path) -> None:
     args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "--methods", "maddpg")
     assert main([*args, "--jobs", "2"]) == 0
