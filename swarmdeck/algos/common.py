@@ -38,6 +38,10 @@ class BatchedMLP(nn.Module):
         super().__init__()
         self.layers = nn.ModuleList(BatchedLinear(n_agents, a, b) for a, b in pairwise(sizes))
 
+    def linears(self) -> list[BatchedLinear]:
+        """The layers, first to last."""
+        return [layer for layer in self.layers if isinstance(layer, BatchedLinear)]
+
     def forward(self, x: Tensor) -> Tensor:
         *hidden, last = self.layers
         for layer in hidden:

@@ -146,7 +146,8 @@ class MADDPG:
 
         extra = self.critic_extra(batch, nxt=False)
         taken = batch["action"].reshape(b, -1)
-        q = self.critic(self._critic_input(obs_joint, taken, extra).expand(N, -1, -1))[..., 0]
+        stored_in = self._critic_input(obs_joint, taken, extra)
+        q = self.critic(stored_in.expand(N, -1, -1))[..., 0]
         critic_loss = (q - y).square().mean(1).sum()
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
@@ -155,21 +156,12 @@ class MADDPG:
 
         # Each agent's critic sees its own fresh action and the others' stored actions.
         logits = self.actor_logits(self.actor, batch, nxt=False)  # (N, b, 2)
-        fresh = torch.tanh(logits)
-        own = torch.eye(N, dtype=torch.bool, device=self.device)[:, None, :, None]
-        joint = torch.where(own, fresh.transpose(0, 1)[None], batch["action"][None])
-        actor_in = self._critic_input(
-            obs_joint.expand(N, -1, -1),
-            joint.reshape(N, b, -1),
-            None if extra is None else extra.expand(N, -1, -1),
-        )
-        actor_q = self.critic(actor_in)[..., 0]
+        actor_q = self.q_with_own_action(stored_in, torch.tanh(logits), batch["action"])
         actor_loss = -actor_q.mean(1).sum() + c.action_reg * logits.square().mean((1, 2)).sum()
         self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
+        actor_loss.backward()  # type: ignore[no-untyped-call]  # (torch leaves it untyped)
         clip_grad_per_agent(self.actor, c.grad_clip)
         self.actor_opt.step()
-        self.critic_opt.zero_grad(set_to_none=True)  # drop what the actor loss left there
 
         soft_update(self.target_actor, self.actor, c.tau)
         soft_update(self.target_critic, self.critic, c.tau)
@@ -179,6 +171,29 @@ class MADDPG:
             "actor_loss": actor_loss.item() / N,
             "q_mean": q.detach().mean().item(),
         }
+
+    def q_with_own_action(self, stored_in: Tensor, fresh: Tensor, stored: Tensor) -> Tensor:
+        """(N, b) every critic i on the stored joint input (b, In) with agent i's action
+        replaced by its fresh one (``fresh`` (N, b, 2), ``stored`` (b, N, 2)).
+
+        The critics' first layer is linear, so agent i's pre-activation is that of the stored
+        input plus (fresh_i - stored_i) through the two weight rows of its own action: the
+        large joint part is computed once, without a graph, and no per-agent copy of the joint
+        input is built. Gradients reach ``fresh`` only; the critics' weights get none, as the
+        actors' step must not move them.
+        """
+        first, *rest = self.critic.linears()
+        N = self.n_agents
+        agents = torch.arange(N, device=self.device)
+        with torch.no_grad():
+            pre = first(stored_in.expand(N, -1, -1))  # (N, b, H)
+            rows = N * self.obs_dim + 2 * agents[:, None] + torch.arange(2, device=self.device)
+            own_rows = first.weight[agents[:, None], rows]  # (N, 2, H): agent i's action rows
+        x = pre + torch.bmm(fresh - stored.transpose(0, 1), own_rows)
+        for layer in rest:
+            x = torch.baddbmm(layer.bias.detach(), torch.relu(x), layer.weight.detach())
+        q: Tensor = x[..., 0]
+        return q
 
     @staticmethod
     def _critic_input(obs: Tensor, actions: Tensor, extra: Tensor | None) -> Tensor:

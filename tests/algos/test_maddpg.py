@@ -1,0 +1,57 @@
+"""MADDPG's update: the actors' path through the critics equals the textbook one."""
+
+import pytest
+import torch
+
+from swarmdeck.algos import CONFIGS, LEARNERS
+from swarmdeck.env import make, scenario_config
+
+
+@pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
+def test_actor_q_equals_the_critic_on_the_joint_input_with_the_own_action_replaced(
+    algo: str,
+) -> None:
+    config = CONFIGS[algo](n_envs=4, buffer_size=1000, batch_size=32, hidden=16)
+    env_config = scenario_config("5a5o")
+    learner = LEARNERS[algo](config, env_config, seed=3)
+    env = make("5a5o", n_envs=4, seed=3)
+    learner.begin(4)
+    obs = env.obs
+    for _ in range(10):
+        actions = learner.act(obs, 0.5)
+        out = env.step(actions)
+        learner.store(obs, actions, out)
+        obs = out.obs
+    learner.update()  # weights away from their initialisation
+    batch = learner.buffer.sample(32, torch.Generator().manual_seed(0))
+    N, b = learner.n_agents, 32
+    stored_in = learner._critic_input(
+        batch["obs"].reshape(b, -1),
+        batch["action"].reshape(b, -1),
+        learner.critic_extra(batch, nxt=False),
+    )
+    fresh = torch.tanh(torch.randn(N, b, 2)).requires_grad_()
+
+    # The textbook path: agent i's copy of the joint input with its own action replaced.
+    joint = batch["action"][None].repeat(N, 1, 1, 1)  # (N copies, b, N, 2)
+    for i in range(N):
+        joint[i, :, i] = fresh[i]
+    copies = stored_in[None].repeat(N, 1, 1)
+    start = N * learner.obs_dim
+    copies[..., start : start + 2 * N] = joint.reshape(N, b, -1)
+    expected = learner.critic(copies)[..., 0]
+    (expected_grad,) = torch.autograd.grad(expected.sum(), fresh)
+
+    q = learner.q_with_own_action(stored_in, fresh, batch["action"])
+    (grad,) = torch.autograd.grad(q.sum(), fresh, retain_graph=True)
+    torch.testing.assert_close(q, expected, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(grad, expected_grad, rtol=1e-5, atol=1e-6)
+    # Agent i's Q moves with agent i's fresh action alone.
+    (own,) = torch.autograd.grad(q[0].sum(), fresh)
+    assert own[0].abs().sum() > 0
+    assert own[1:].abs().sum() == 0
+
+    # The critics' weights are outside the graph: the actors' step cannot move them.
+    q = learner.q_with_own_action(stored_in, fresh, batch["action"])
+    params = list(learner.critic.parameters())
+    assert all(g is None for g in torch.autograd.grad(q.sum(), params, allow_unused=True))
