@@ -95,12 +95,28 @@ class Unit:
         return records / self.scenario / self.method / f"seed{self.seed}.json"
 
 
+def stands_for(recorded: dict[str, Any], unit: Unit) -> bool:
+    """Whether a record's spec stands for ``unit``: the same unit, and every config field the
+    record names at the value the unit resolves it to now. A field added since the record was
+    made is not held against it: a new field's default keeps the earlier behaviour (the rule
+    for adding one, docs/experiments.md). A field removed since, or any value changed, is."""
+    current = unit.spec()
+    if {k: v for k, v in recorded.items() if k != "configs"} != {
+        k: v for k, v in current.items() if k != "configs"
+    }:
+        return False
+    configs = recorded.get("configs", {})
+    return set(configs) == set(current["configs"]) and all(
+        configs[part].items() <= current["configs"][part].items() for part in configs
+    )
+
+
 def load_record(path: Path, unit: Unit) -> dict[str, Any] | None:
-    """The run's record if there is one for exactly this spec, else None."""
+    """The run's record if there is one that stands for it, else None."""
     if not path.exists():
         return None
     record: dict[str, Any] = json.loads(path.read_text())
-    return record if record.get("spec") == unit.spec() else None
+    return record if stands_for(record.get("spec", {}), unit) else None
 
 
 def block_means(values: list[float], block: int = CURVE_BLOCK) -> list[float]:
@@ -235,10 +251,10 @@ def collect(
         ):
             continue
         try:
-            current = Unit.of(spec).spec()
-        except ValueError:  # a field that no longer exists, or a value now out of bounds
-            current = None
-        if spec != current:
+            current = stands_for(spec, Unit.of(spec))
+        except (ValueError, KeyError):  # a field that no longer exists, a value out of bounds
+            current = False
+        if not current:
             stale.append(path)
             continue
         found.setdefault(spec["scenario"], {}).setdefault(spec["method"], []).append(record)

@@ -116,29 +116,35 @@ def test_a_record_of_a_finely_set_field_matches_its_run_again(tmp_path: Path) ->
 def test_a_record_made_under_other_defaults_is_trained_again_and_left_out(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "--methods", "maddpg")
+    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "2", "--methods", "maddpg")
     assert main(args) == 0
-    seed0 = tmp_path / "docs/data/results/3a2o/maddpg/seed0.json"
-    seed1 = tmp_path / "docs/data/results/3a2o/maddpg/seed1.json"
-    record = json.loads(seed0.read_text())
+    path = {k: tmp_path / f"docs/data/results/3a2o/maddpg/seed{k}.json" for k in range(3)}
+    record = json.loads(path[0].read_text())
     assert record["spec"]["configs"]["env"]["max_steps"] == 10  # the override, resolved
     assert record["spec"]["configs"]["algo"]["episodes"] == 2
     assert record["spec"]["configs"]["algo"]["gamma"] == 0.95  # a default, filled in
-    # Both records as if made when capture_bonus defaulted to 5: neither stands for a run now.
-    for path in (seed0, seed1):
-        stale = json.loads(path.read_text())
+    # Seeds 0 and 1 as if made when capture_bonus defaulted to 5: they stand for no run now.
+    for k in (0, 1):
+        stale = json.loads(path[k].read_text())
         stale["spec"]["configs"]["env"]["capture_bonus"] = 5.0
-        path.write_text(json.dumps(stale))
+        path[k].write_text(json.dumps(stale))
+    # Seed 2 as if made before threat_ego_features existed: a new field's default keeps the
+    # earlier behaviour, so the record still stands.
+    older = json.loads(path[2].read_text())
+    del older["spec"]["configs"]["env"]["threat_ego_features"]
+    path[2].write_text(json.dumps(older))
+    kept = path[2].read_text()
     capsys.readouterr()
 
-    # Asked for seed 1 only: it is trained again; seed 0's stale record stays out of the table.
-    one = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "1", "--methods", "maddpg")
-    assert main(one) == 0
-    assert json.loads(seed1.read_text())["spec"]["configs"]["env"]["capture_bonus"] == 10.0
-    assert _rows(tmp_path / "docs" / "results.md")["maddpg"][0] == "1"
+    # Seeds 1 and 2 asked for: 1 is trained again, 2 is not; seed 0 stays out of the table.
+    again = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "1", "2", "--methods", "maddpg")
+    assert main(again) == 0
+    assert json.loads(path[1].read_text())["spec"]["configs"]["env"]["capture_bonus"] == 10.0
+    assert path[2].read_text() == kept
+    assert _rows(tmp_path / "docs" / "results.md")["maddpg"][0] == "2"
     err = capsys.readouterr().err
     assert "1 record(s) of this budget were made under other defaults" in err
-    assert str(seed0) in err
+    assert str(path[0]) in err
 
 
 def test_jobs_train_runs_in_parallel_processes(tmp_path: Path) -> None:
