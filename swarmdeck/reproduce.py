@@ -99,7 +99,7 @@ def stands_for(recorded: dict[str, Any], unit: Unit) -> bool:
     """Whether a record's spec stands for ``unit``: the same unit, and every config field the
     record names at the value the unit resolves it to now. A field added since the record was
     made is not held against it: a new field's default keeps the earlier behaviour (the rule
-    for adding one, docs/experiments.md). A field removed since, or any value changed, is."""
+    for adding one, README). A field removed since, or any value changed, is."""
     current = unit.spec()
     if {k: v for k, v in recorded.items() if k != "configs"} != {
         k: v for k, v in current.items() if k != "configs"
