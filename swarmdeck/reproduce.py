@@ -111,6 +111,25 @@ def stands_for(recorded: dict[str, Any], unit: Unit) -> bool:
     )
 
 
+def grid(
+    scenarios: list[str],
+    seeds: list[int],
+    methods: list[str],
+    episodes: int,
+    eval_episodes: int,
+    overrides: dict[str, Any],
+) -> list[Unit]:
+    """The runs to train, in the order they are trained: seed-major, so that every scenario's
+    first seed comes before any scenario's second, and a grid cut short (a session that ends,
+    a machine given back) still covers every scenario."""
+    return [
+        Unit(scenario, method, seed, episodes, eval_episodes, overrides)
+        for seed in seeds
+        for scenario in scenarios
+        for method in methods
+    ]
+
+
 def load_record(path: Path, unit: Unit) -> dict[str, Any] | None:
     """The run's record if there is one that stands for it, else None."""
     if not path.exists():
@@ -554,12 +573,9 @@ def main(argv: list[str] | None = None) -> int:
         scenario_config(scenario, **{k: v for k, v in overrides.items() if k in env_fields})
     out, report = Path(args.out), Path(args.report)
     records = Path(args.records) if args.records else report.parent / "data" / report.stem
-    units = [
-        Unit(scenario, method, seed, args.episodes, args.eval_episodes, overrides)
-        for scenario in args.scenarios
-        for seed in args.seeds
-        for method in args.methods
-    ]
+    units = grid(
+        args.scenarios, args.seeds, args.methods, args.episodes, args.eval_episodes, overrides
+    )
     run_units(units, out, records, args.resume, args.jobs, _command(args))
     collected = collect(records, args.episodes, args.eval_episodes, overrides)
     images_dir = report.parent / "img"

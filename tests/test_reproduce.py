@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from swarmdeck.reproduce import block_means, image_tag, main
+from swarmdeck.reproduce import block_means, grid, image_tag, main
 
 TINY = ["--episodes", "2", "--eval-episodes", "2", "--set", "max_steps=10"]
 
@@ -164,6 +164,20 @@ def test_two_reports_never_share_a_picture() -> None:
     assert image_tag("3a2o", Path("docs/results.md")) == "3a2o"
     assert image_tag("3a2o", Path("docs/results-3a2o-table1.md")) == "3a2o-table1"
     assert image_tag("5a5o", Path("docs/results-5a5o.md")) == "5a5o-5a5o"
+
+
+def test_the_grid_trains_every_scenarios_first_seed_before_any_second() -> None:
+    units = grid(["3a2o", "10a5o"], [0, 1], ["maddpg", "cmd-maddpg"], 2, 2, {})
+    assert [(u.seed, u.scenario, u.method) for u in units] == [
+        (0, "3a2o", "maddpg"),
+        (0, "3a2o", "cmd-maddpg"),
+        (0, "10a5o", "maddpg"),
+        (0, "10a5o", "cmd-maddpg"),
+        (1, "3a2o", "maddpg"),
+        (1, "3a2o", "cmd-maddpg"),
+        (1, "10a5o", "maddpg"),
+        (1, "10a5o", "cmd-maddpg"),
+    ]
 
 
 def test_block_means() -> None:
