@@ -49,6 +49,8 @@ CURVE_BLOCK = 100
 TRAJECTORY_SEED = 777
 #: 2: the spec holds the run's full configs (1 held only the overrides).
 RECORD_VERSION = 2
+#: The paper's grid: every scenario and method over these seeds (the default of --seeds).
+PAPER_SEEDS = (0, 1, 2, 3, 4)
 
 
 @dataclass
@@ -492,6 +494,7 @@ def write_report(
     if siblings:
         lines.append("Other reports: " + ", ".join(f"[{n}]({n})" for n in siblings) + ".")
     lines.append("")
+    lines += coverage(collected)
     for scenario, rows in results.items():
         lines += [
             f"## {scenario}\n",
@@ -508,6 +511,38 @@ def write_report(
         for image in images.get(scenario, []):
             lines.append(f"![{image.stem}](img/{image.name})\n")
     path.write_text("\n".join(lines))
+
+
+def coverage(collected: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
+    """The report's account of the paper's grid: the seeds recorded per scenario and method,
+    and what is missing, so that a partial grid says so."""
+    lines = [
+        "## Coverage of the paper's grid\n",
+        f"Seeds recorded of the {len(PAPER_SEEDS)} per cell (every scenario and method):\n",
+        "| scenario | " + " | ".join(METHODS) + " |",
+        "|---|" + "---|" * len(METHODS),
+    ]
+    missing = []
+    for scenario in SCENARIOS:
+        cells = []
+        for method in METHODS:
+            seeds = {r["spec"]["seed"] for r in collected.get(scenario, {}).get(method, [])}
+            done = len(seeds & set(PAPER_SEEDS))
+            cells.append(f"{done} of {len(PAPER_SEEDS)}")
+            if done < len(PAPER_SEEDS):
+                missing.append(f"{scenario} {method} ({len(PAPER_SEEDS) - done})")
+        lines.append(f"| {scenario} | " + " | ".join(cells) + " |")
+    lines.append("")
+    if missing:
+        lines.append(
+            "Not run yet (runs missing): "
+            + ", ".join(missing)
+            + ". The same command with `--resume` and the default `--scenarios` and `--seeds` "
+            "trains only what is missing (`make reproduce` does it for results.md).\n"
+        )
+    else:
+        lines.append("Every cell of the grid is recorded.\n")
+    return lines
 
 
 def _command(args: argparse.Namespace) -> str:
@@ -527,7 +562,7 @@ def main(argv: list[str] | None = None) -> int:
     """``swarmdeck reproduce``."""
     parser = argparse.ArgumentParser(prog="swarmdeck reproduce")
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS))
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(PAPER_SEEDS))
     parser.add_argument("--episodes", type=int, default=20_000)
     parser.add_argument("--eval-episodes", type=int, default=200)
     parser.add_argument("--out", default="runs/reproduce", help="checkpoints while training")

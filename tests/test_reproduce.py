@@ -24,9 +24,13 @@ def _args(tmp_path: Path, *extra: str) -> list[str]:
 
 def _rows(report: Path) -> dict[str, list[str]]:
     """The table rows of a report by method: the cells after the method's name."""
-    rows = {}
+    rows, in_table = {}, False
     for line in report.read_text().splitlines():
-        if line.startswith("| ") and not line.startswith("| method") and "---" not in line:
+        if line.startswith("| method"):
+            in_table = True
+        elif not line.startswith("|"):
+            in_table = False
+        elif in_table and "---" not in line:
             cells = [c.strip() for c in line.strip("|").split("|")]
             rows[cells[0]] = cells[1:]
     return rows
@@ -63,6 +67,9 @@ def test_tiny_reproduction_writes_the_report_and_its_records(tmp_path: Path) -> 
     assert "[results-other.md](results-other.md)" in text
     assert "[data/results/](data/results/)" in text
     assert "cmd-maddpg does" in text  # computed verdicts
+    assert "| 3a2o | 2 of 5 | 2 of 5 | 0 of 5 |" in text  # the grid's coverage
+    assert "| 10a5o | 0 of 5 | 0 of 5 | 0 of 5 |" in text
+    assert "3a2o maddpg (3), 3a2o cmd-maddpg (3), 3a2o maddpg+local (5)" in text
     assert "than maddpg" in text
     for image in ("3a2o-tec.png", "3a2o-reward.png", "3a2o-trajectories-cmd-maddpg.png"):
         assert (tmp_path / "docs" / "img" / image).stat().st_size > 1000
