@@ -45,7 +45,8 @@ def load_learner(checkpoint: Path, device: str = "cpu") -> tuple[MADDPG, dict[st
     algo_config, _ = learner_config(saved["algo"], {**saved["algo_config"], "device": device})
     env_config = with_overrides(EnvConfig(), saved["env_config"])
     learner = LEARNERS[saved["algo"]](algo_config, env_config, seed=saved["seed"])
-    state = torch.load(weights, map_location=device, weights_only=True)
+    # Memory-mapped: the replay in the file (gigabytes on the larger scenarios) is never read.
+    state = torch.load(weights, map_location=device, weights_only=True, mmap=True)
     learner.load_state_dict({k: v for k, v in state["learner"].items() if k != "replay"})
     return learner, saved
 

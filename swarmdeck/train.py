@@ -236,11 +236,14 @@ def save_checkpoint(
 
 
 def load_checkpoint(path: Path, learner: MADDPG, env: UAVSwarmEnv) -> tuple[int, int, float]:
-    """Restore a checkpoint written by ``save_checkpoint`` (tensors only: weights_only)."""
-    state = torch.load(path, map_location=learner.device, weights_only=True)
+    """Restore a checkpoint written by ``save_checkpoint`` (tensors only: weights_only).
+    Memory-mapped, so that the replay is read into its ring without a second copy."""
+    state = torch.load(path, map_location=learner.device, weights_only=True, mmap=True)
     learner.load_state_dict(state["learner"])
-    learner.load_acting_state(state["acting"])
-    env.state = dict(state["env_state"])
-    env.generator.set_state(state["env_generator"])
-    env._obs = state["env_obs"]
+    # What is kept as it was loaded (not copied into tensors of our own) is cloned off the
+    # mapped file, which the next checkpoint replaces.
+    learner.load_acting_state({k: v.clone() for k, v in state["acting"].items()})
+    env.state = {k: v.clone() for k, v in state["env_state"].items()}
+    env.generator.set_state(state["env_generator"].clone())
+    env._obs = state["env_obs"].clone()
     return int(state["episodes"]), int(state["transitions"]), float(state["elapsed"])

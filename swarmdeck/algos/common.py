@@ -106,13 +106,12 @@ class ReplayBuffer:
         return {name: store[index] for name, store in self.data.items()}
 
     def state_dict(self) -> dict[str, object]:
-        """The stored transitions, for checkpoints that resume exactly."""
-        used = slice(0, self.size)
-        return {
-            "cursor": self.cursor,
-            "size": self.size,
-            "data": {name: store[used].clone() for name, store in self.data.items()},
-        }
+        """The stored transitions, for checkpoints that resume exactly: the ring's own
+        tensors, whole, not copies. A copy of the used rows would double the replay's memory
+        while a checkpoint is written, and on the larger scenarios the replay alone is
+        gigabytes (10a5o: 7.4 GB for MADDPG at the default capacity; a run was killed for
+        memory that way). The rows past ``size`` are saved too, as zeros."""
+        return {"cursor": self.cursor, "size": self.size, "data": dict(self.data)}
 
     def load_state_dict(self, state: dict[str, object]) -> None:
         """Restore what ``state_dict`` saved."""
@@ -121,4 +120,4 @@ class ReplayBuffer:
         data = state["data"]
         assert isinstance(data, dict)
         for name, values in data.items():
-            self.data[name][: self.size] = values
+            self.data[name][: self.size] = values[: self.size]

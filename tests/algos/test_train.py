@@ -158,6 +158,26 @@ def test_checkpoint_round_trip_restores_the_policy(tmp_path: Path) -> None:
     assert state["episodes"] == 8
 
 
+def test_a_checkpoint_saves_the_replay_without_copying_it(tmp_path: Path) -> None:
+    """The replay is gigabytes on the larger scenarios: a copy made to save it once doubled a
+    10a5o run's memory and had it killed."""
+    from swarmdeck.train import build, load_checkpoint
+
+    train(tiny("cmd-maddpg", tmp_path, episodes=8), Recorder())
+    learner, env = build(tiny("cmd-maddpg", tmp_path, episodes=8))
+    load_checkpoint(tmp_path / "checkpoint.pt", learner, env)
+    saved = learner.state_dict(with_replay=True)["replay"]["data"]
+    for name, ring in learner.buffer.data.items():
+        assert saved[name].data_ptr() == ring.data_ptr()  # the ring itself, not a copy
+    # What was stored comes back, and only that: the loaded ring equals the saved one.
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    size = state["learner"]["replay"]["size"]
+    assert 0 < size == learner.buffer.size < learner.buffer.capacity
+    for name, ring in learner.buffer.data.items():
+        assert torch.equal(ring[:size], state["learner"]["replay"]["data"][name][:size])
+        assert not ring[size:].any()
+
+
 def test_trajectories_are_reported(tmp_path: Path) -> None:
     recorder = Recorder()
     train(tiny("maddpg", tmp_path, episodes=24), recorder)
