@@ -20,7 +20,7 @@ import json
 import math
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from multiprocessing import get_context
@@ -49,6 +49,8 @@ CURVE_BLOCK = 100
 TRAJECTORY_SEED = 777
 #: 2: the spec holds the run's full configs (1 held only the overrides).
 RECORD_VERSION = 2
+#: Memory a training process takes besides its replay (torch, the networks, the envs).
+PROCESS_OVERHEAD_BYTES = 2_000_000_000
 #: The paper's grid: every scenario and method over these seeds (the default of --seeds).
 PAPER_SEEDS = (0, 1, 2, 3, 4)
 
@@ -235,12 +237,56 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
+def unit_bytes(unit: Unit) -> int:
+    """The memory a unit's training process needs: its replay, allocated up front, and the
+    rest of the process."""
+    from swarmdeck.algos import LEARNERS
+
+    algo, extra = METHODS[unit.method]
+    config, env_overrides = learner_config(algo, {**unit.overrides, **extra})
+    env = scenario_config(unit.scenario, **env_overrides)
+    return LEARNERS[algo].replay_bytes(config, env) + PROCESS_OVERHEAD_BYTES
+
+
+def available_bytes() -> int | None:
+    """MemAvailable of /proc/meminfo, or None where there is none."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def next_fitting(pending: list[int], running: list[int], budget: float) -> int | None:
+    """Which pending unit (by its memory need) to start beside the running ones: the first
+    that fits the budget, None if none does. With nothing running, the first always starts,
+    so a unit larger than the budget still runs, alone."""
+    if not pending:
+        return None
+    if not running:
+        return 0
+    used = sum(running)
+    return next((i for i, need in enumerate(pending) if used + need <= budget), None)
+
+
 def run_units(
     units: list[Unit], out: Path, records: Path, resume: bool, jobs: int, command: str
 ) -> None:
     """Run every unit that has no matching record, ``jobs`` at a time (one torch thread
-    each when more than one)."""
+    each when more than one), never more at once than the machine's memory holds: a
+    10a5o run's replay alone is 8-11 GB, and two side by side were killed for memory."""
     todo = [u for u in units if load_record(u.record_path(records), u) is None]
+    budget = available_bytes() or math.inf
+    for unit in todo:
+        if unit_bytes(unit) > budget:
+            print(
+                f"reproduce: {unit.scenario} {unit.method} seed {unit.seed} needs "
+                f"{unit_bytes(unit) / 1e9:.1f} GB, more than the {budget / 1e9:.1f} GB "
+                "available; it runs alone and may be killed for memory",
+                file=sys.stderr,
+            )
     if jobs <= 1 or len(todo) <= 1:
         for unit in todo:
             run_unit(unit, out, records, resume, command)
@@ -249,9 +295,20 @@ def run_units(
     with ProcessPoolExecutor(
         jobs, mp_context=get_context("spawn"), initializer=_worker_init
     ) as pool:
-        futures = [pool.submit(run_unit, u, out, records, resume, command) for u in todo]
-        for future in futures:
-            future.result()
+        pending = list(todo)
+        running: dict[Future[Path], int] = {}
+        while pending or running:
+            while len(running) < jobs:
+                i = next_fitting([unit_bytes(u) for u in pending], [*running.values()], budget)
+                if i is None:
+                    break
+                unit = pending.pop(i)
+                future = pool.submit(run_unit, unit, out, records, resume, command)
+                running[future] = unit_bytes(unit)
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished:
+                del running[future]
+                future.result()
 
 
 def collect(

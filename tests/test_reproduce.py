@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from swarmdeck.reproduce import block_means, grid, image_tag, main
+from swarmdeck.reproduce import Unit, block_means, grid, image_tag, main, next_fitting, unit_bytes
 
 TINY = ["--episodes", "2", "--eval-episodes", "2", "--set", "max_steps=10"]
 
@@ -185,6 +185,27 @@ def test_the_grid_trains_every_scenarios_first_seed_before_any_second() -> None:
         (1, "10a5o", "maddpg"),
         (1, "10a5o", "cmd-maddpg"),
     ]
+
+
+def test_runs_start_side_by_side_only_while_their_memory_fits() -> None:
+    gb = 10**9
+    assert next_fitting([4 * gb, 3 * gb], [], budget=5 * gb) == 0
+    assert next_fitting([4 * gb, 3 * gb], [2 * gb], budget=5 * gb) == 1  # the first that fits
+    assert next_fitting([4 * gb], [2 * gb], budget=5 * gb) is None  # waits for memory
+    assert next_fitting([9 * gb], [], budget=5 * gb) == 0  # too large: runs, alone
+    assert next_fitting([], [], budget=5 * gb) is None
+    # A unit's need is its replay: 10a5o's CMD-MADDPG needs more than its MADDPG, far more
+    # than 3a2o's.
+    need = {
+        (s, m): unit_bytes(Unit(s, m, 0, 20_000, 200))
+        for s in ("3a2o", "10a5o")
+        for m in ("maddpg", "cmd-maddpg")
+    }
+    assert need["3a2o", "maddpg"] < need["3a2o", "cmd-maddpg"] < need["10a5o", "maddpg"]
+    assert need["10a5o", "maddpg"] < need["10a5o", "cmd-maddpg"]
+    assert (
+        unit_bytes(Unit("3a2o", "maddpg", 0, 2, 2, {"buffer_size": 1000})) < need["3a2o", "maddpg"]
+    )
 
 
 def test_block_means() -> None:

@@ -24,6 +24,12 @@ from swarmdeck.env.dynamics import HEADINGS, obs_layout
 N_STRATEGIES = len(HEADINGS)
 
 
+def delta_dim(n_targets: int) -> int:
+    """Size of the critic's δ input: per target, δ over the strategies and the expected
+    heading vector (``HeadingEstimator.features``)."""
+    return n_targets * (N_STRATEGIES + 2)
+
+
 class MemoryActor(nn.Module):
     """Every UAV's memory-driven actor, weights stacked per UAV (A = n_uavs).
 
@@ -179,16 +185,21 @@ class CMDMADDPG(MADDPG):
 
     # ------------------------------------------------- ALGO LOGIC: the critic's input
     def critic_extra_dim(self) -> int:
-        return self.n_targets * (N_STRATEGIES + 2)
+        return delta_dim(self.n_targets)
 
     def critic_extra(self, batch: dict[str, Tensor], nxt: bool) -> Tensor | None:
         return batch["next_delta" if nxt else "delta"]
 
     # ------------------------------------------------------ ALGO LOGIC: what is stored
-    def replay_specs(self) -> dict[str, tuple[int, ...]]:
-        N, H, E = self.n_agents, self.memory_size, self.critic_extra_dim()
+    @classmethod
+    def replay_specs(
+        cls, config: MaddpgConfig, env_config: EnvConfig
+    ) -> dict[str, tuple[int, ...]]:
+        assert isinstance(config, CmdMaddpgConfig)
+        N, H = env_config.n_uavs, config.memory_size
+        E = delta_dim(env_config.n_targets)
         return {
-            **super().replay_specs(),
+            **super().replay_specs(config, env_config),
             "memory": (N, H),
             "next_memory": (N, H),
             "delta": (E,),

@@ -8,6 +8,7 @@ extra input, and what the replay stores.
 """
 
 import copy
+import math
 from typing import Any
 
 import torch
@@ -46,7 +47,8 @@ class MADDPG:
         self.target_critic = copy.deepcopy(self.critic)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
-        self.buffer = ReplayBuffer(config.buffer_size, self.replay_specs(), self.device)
+        specs = self.replay_specs(config, env_config)
+        self.buffer = ReplayBuffer(config.buffer_size, specs, self.device)
         self.updates = 0
 
     # ----------------------------------------------------------- ALGO LOGIC: the actor
@@ -71,9 +73,12 @@ class MADDPG:
         return None
 
     # ------------------------------------------------------ ALGO LOGIC: what is stored
-    def replay_specs(self) -> dict[str, tuple[int, ...]]:
-        """The shape of one transition's value for every replay field."""
-        N, D = self.n_agents, self.obs_dim
+    @classmethod
+    def replay_specs(
+        cls, config: MaddpgConfig, env_config: EnvConfig
+    ) -> dict[str, tuple[int, ...]]:
+        """The shape of one transition's value for every replay field (float32 each)."""
+        N, D = env_config.n_uavs, obs_dim(env_config)
         return {
             "obs": (N, D),
             "action": (N, 2),
@@ -81,6 +86,12 @@ class MADDPG:
             "next_obs": (N, D),
             "terminated": (),
         }
+
+    @classmethod
+    def replay_bytes(cls, config: MaddpgConfig, env_config: EnvConfig) -> int:
+        """The replay's memory at ``config.buffer_size`` transitions, allocated up front."""
+        specs = cls.replay_specs(config, env_config)
+        return config.buffer_size * 4 * sum(math.prod(shape) for shape in specs.values())
 
     # ----------------------------------------------------------------------- acting
     def begin(self, n_envs: int) -> None:

@@ -55,3 +55,12 @@ def test_actor_q_equals_the_critic_on_the_joint_input_with_the_own_action_replac
     q = learner.q_with_own_action(stored_in, fresh, batch["action"])
     params = list(learner.critic.parameters())
     assert all(g is None for g in torch.autograd.grad(q.sum(), params, allow_unused=True))
+
+
+@pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
+def test_replay_bytes_is_what_the_replay_allocates(algo: str) -> None:
+    config = CONFIGS[algo](buffer_size=1000, hidden=16)
+    env_config = scenario_config("7a5o")
+    learner = LEARNERS[algo](config, env_config)
+    allocated = sum(t.nbytes for t in learner.buffer.data.values())
+    assert LEARNERS[algo].replay_bytes(config, env_config) == allocated
