@@ -191,6 +191,8 @@ def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -
 
     algo, extra = METHODS[unit.method]
     folder = unit.folder(out)
+    name = f"{unit.scenario} {unit.method} seed {unit.seed}"
+    print(f"reproduce: {name}: training {unit.episodes:,} episodes in {folder}", flush=True)
     spec = TrainSpec(
         algo=algo,
         scenario=unit.scenario,
@@ -227,6 +229,11 @@ def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -
     rounded = {**_rounded(record), "spec": record["spec"]}
     tmp.write_text(json.dumps(rounded, separators=(",", ":")))
     tmp.replace(path)
+    print(
+        f"reproduce: {name}: done, {summary['wall_s'] / 60:.1f} min of training; capture "
+        f"{report['capture_rate']['mean']:.3f}, TEC {report['tec']['mean']:.3f} -> {path}",
+        flush=True,
+    )
     return path
 
 

@@ -85,14 +85,20 @@ def test_tiny_reproduction_writes_the_report_and_its_records(tmp_path: Path) -> 
     assert "swarmdeck reproduce" in record["command"]
 
 
-def test_a_recorded_run_is_not_trained_again_and_seeds_accumulate(tmp_path: Path) -> None:
+def test_a_recorded_run_is_not_trained_again_and_seeds_accumulate(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     assert main(_args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "--methods", "maddpg")) == 0
+    said = capsys.readouterr().out  # each run says when it starts and what it measured
+    assert "reproduce: 3a2o maddpg seed 0: training 2 episodes" in said
+    assert "reproduce: 3a2o maddpg seed 0: done" in said
     record = tmp_path / "docs/data/results/3a2o/maddpg/seed0.json"
     first = record.read_text()
     # The checkpoints are gone, as on a fresh checkout: the record alone stands for the run.
     for path in sorted((tmp_path / "runs").rglob("*"), reverse=True):
         path.unlink() if path.is_file() else path.rmdir()
     assert main(_args(tmp_path, "--scenarios", "3a2o", "--seeds", "1", "--methods", "maddpg")) == 0
+    assert "seed 0: training" not in capsys.readouterr().out
     assert record.read_text() == first
     assert not (tmp_path / "runs/3a2o/maddpg/seed0").exists()
     report = tmp_path / "docs" / "results.md"
