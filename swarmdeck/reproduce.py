@@ -187,7 +187,7 @@ def record_trajectory(
 def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -> Path:
     """Train (or resume) one run, evaluate it, and write its record; returns the record's
     path. Runs in a worker process when ``--jobs`` > 1."""
-    from swarmdeck.train import FileReporter, TrainSpec, train
+    from swarmdeck.train import CHECKPOINT, FileReporter, TrainSpec, drop_replay, train
 
     algo, extra = METHODS[unit.method]
     folder = unit.folder(out)
@@ -229,6 +229,7 @@ def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -
     rounded = {**_rounded(record), "spec": record["spec"]}
     tmp.write_text(json.dumps(rounded, separators=(",", ":")))
     tmp.replace(path)
+    drop_replay(folder / CHECKPOINT)  # recorded: the replay is no longer needed
     print(
         f"reproduce: {name}: done, {summary['wall_s'] / 60:.1f} min of training; capture "
         f"{report['capture_rate']['mean']:.3f}, TEC {report['tec']['mean']:.3f} -> {path}",

@@ -93,15 +93,15 @@ class FileReporter:
         return False
 
     def resumed(self, episode: int) -> None:
-        """Drop the lines past the checkpoint, which the resumed run writes again."""
+        """Drop the lines past the checkpoint, which the resumed run writes again, and a
+        last line cut short when the interrupted run died mid-write (a full disk, a kill)."""
         for handle in (self.metrics, self.trajectories):
             handle.flush()
             path = Path(handle.name)
-            kept = [
-                line
-                for line in path.read_text().splitlines(keepends=True)
-                if json.loads(line)["episode"] < episode
-            ]
+            lines = path.read_text().splitlines(keepends=True)
+            if lines and not lines[-1].endswith("\n"):
+                lines.pop()
+            kept = [line for line in lines if json.loads(line)["episode"] < episode]
             handle.seek(0)
             handle.truncate()
             handle.writelines(kept)
@@ -233,6 +233,17 @@ def save_checkpoint(
     )
     tmp.replace(path)
     return path
+
+
+def drop_replay(path: Path) -> None:
+    """Rewrite a finished run's checkpoint without its replay: the policy stays (``swarmdeck
+    eval`` reads it), the gigabytes that only a resume needs go. A disk filled by the
+    checkpoints of finished runs once killed three runs at once."""
+    state = torch.load(path, weights_only=True, mmap=True)
+    state["learner"].pop("replay", None)
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    tmp.replace(path)
 
 
 def load_checkpoint(path: Path, learner: MADDPG, env: UAVSwarmEnv) -> tuple[int, int, float]:

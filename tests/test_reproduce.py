@@ -5,7 +5,9 @@ import json
 from pathlib import Path
 
 import pytest
+import torch
 
+from swarmdeck.evaluate import evaluate
 from swarmdeck.reproduce import Unit, block_means, grid, image_tag, main, next_fitting, unit_bytes
 
 TINY = ["--episodes", "2", "--eval-episodes", "2", "--set", "max_steps=10"]
@@ -83,6 +85,12 @@ def test_tiny_reproduction_writes_the_report_and_its_records(tmp_path: Path) -> 
     assert record["trajectory"][0]["t"] == 0
     assert len(record["trajectory"]) >= 2
     assert "swarmdeck reproduce" in record["command"]
+    # The recorded run keeps its policy, not its replay (gigabytes on the larger scenarios).
+    folder = tmp_path / "runs/3a2o/cmd-maddpg/seed1"
+    state = torch.load(folder / "checkpoint.pt", weights_only=True)
+    assert "replay" not in state["learner"]
+    assert "actor" in state["learner"]
+    assert evaluate(2, checkpoint=folder)["episodes"] == 2
 
 
 def test_a_recorded_run_is_not_trained_again_and_seeds_accumulate(

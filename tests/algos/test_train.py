@@ -178,6 +178,19 @@ def test_a_checkpoint_saves_the_replay_without_copying_it(tmp_path: Path) -> Non
         assert not ring[size:].any()
 
 
+def test_a_resume_drops_the_line_an_interrupted_run_cut_short(tmp_path: Path) -> None:
+    from swarmdeck.train import FileReporter
+
+    whole = "".join(json.dumps({"episode": i, "reward": 1.0}) + "\n" for i in range(4))
+    (tmp_path / "metrics.jsonl").write_text(whole + '{"episode": 4, "rew')  # disk was full
+    (tmp_path / "trajectories.jsonl").write_text('{"episode": 0, "frames": []}\n')
+    reporter = FileReporter(tmp_path, 10, quiet=True)
+    reporter.resumed(2)
+    reporter.close()
+    kept = [json.loads(line)["episode"] for line in (tmp_path / "metrics.jsonl").open()]
+    assert kept == [0, 1]
+
+
 def test_trajectories_are_reported(tmp_path: Path) -> None:
     recorder = Recorder()
     train(tiny("maddpg", tmp_path, episodes=24), recorder)
