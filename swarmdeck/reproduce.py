@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmdeck.algos import learner_config
-from swarmdeck.algos.configs import CmdMaddpgConfig
+from swarmdeck.algos.configs import CmdMaddpgConfig, MaddpgConfig
 from swarmdeck.config import field_types, parse_assignment
 from swarmdeck.env.config import SCENARIOS, EnvConfig, scenario_config
 from swarmdeck.evaluate import HEADLINE, evaluate, interval
@@ -66,13 +66,17 @@ class Unit:
     eval_episodes: int
     overrides: dict[str, Any] = field(default_factory=dict)
 
-    def configs(self) -> dict[str, Any]:
-        """The run's algorithm and environment configs with every default filled in, so that
-        a record made before a default changed no longer stands for the run."""
+    def resolved(self) -> tuple[str, MaddpgConfig, EnvConfig]:
+        """The algorithm's name and the run's two configs, every default filled in."""
         algo, extra = METHODS[self.method]
         overrides = {**self.overrides, **extra, "episodes": self.episodes}
         config, env_overrides = learner_config(algo, overrides)
-        env = scenario_config(self.scenario, **env_overrides)
+        return algo, config, scenario_config(self.scenario, **env_overrides)
+
+    def configs(self) -> dict[str, Any]:
+        """The run's configs as plain data, so that a record made before a default changed
+        no longer stands for the run."""
+        _, config, env = self.resolved()
         return {"algo": asdict(config), "env": asdict(env)}
 
     def spec(self) -> dict[str, Any]:
@@ -250,9 +254,7 @@ def unit_bytes(unit: Unit) -> int:
     rest of the process."""
     from swarmdeck.algos import LEARNERS
 
-    algo, extra = METHODS[unit.method]
-    config, env_overrides = learner_config(algo, {**unit.overrides, **extra})
-    env = scenario_config(unit.scenario, **env_overrides)
+    algo, config, env = unit.resolved()
     return LEARNERS[algo].replay_bytes(config, env) + PROCESS_OVERHEAD_BYTES
 
 
@@ -287,11 +289,12 @@ def run_units(
     10a5o run's replay alone is 8-11 GB, and two side by side were killed for memory."""
     todo = [u for u in units if load_record(u.record_path(records), u) is None]
     budget = available_bytes() or math.inf
+    need = {id(unit): unit_bytes(unit) for unit in todo}
     for unit in todo:
-        if unit_bytes(unit) > budget:
+        if need[id(unit)] > budget:
             print(
                 f"reproduce: {unit.scenario} {unit.method} seed {unit.seed} needs "
-                f"{unit_bytes(unit) / 1e9:.1f} GB, more than the {budget / 1e9:.1f} GB "
+                f"{need[id(unit)] / 1e9:.1f} GB, more than the {budget / 1e9:.1f} GB "
                 "available; it runs alone and may be killed for memory",
                 file=sys.stderr,
             )
@@ -307,12 +310,12 @@ def run_units(
         running: dict[Future[Path], int] = {}
         while pending or running:
             while len(running) < jobs:
-                i = next_fitting([unit_bytes(u) for u in pending], [*running.values()], budget)
+                i = next_fitting([need[id(u)] for u in pending], [*running.values()], budget)
                 if i is None:
                     break
                 unit = pending.pop(i)
                 future = pool.submit(run_unit, unit, out, records, resume, command)
-                running[future] = unit_bytes(unit)
+                running[future] = need[id(unit)]
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in finished:
                 del running[future]

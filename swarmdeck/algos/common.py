@@ -109,7 +109,7 @@ class ReplayBuffer:
         """The stored transitions, for checkpoints that resume exactly: the ring's own
         tensors, whole, not copies. A copy of the used rows would double the replay's memory
         while a checkpoint is written, and on the larger scenarios the replay alone is
-        gigabytes (10a5o: 7.4 GB for MADDPG at the default capacity; a run was killed for
+        gigabytes (10a5o: 8.1 GB for MADDPG at the default capacity; a run was killed for
         memory that way). The rows past ``size`` are saved too, as zeros."""
         return {"cursor": self.cursor, "size": self.size, "data": dict(self.data)}
 

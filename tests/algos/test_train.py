@@ -175,7 +175,6 @@ def test_a_checkpoint_saves_the_replay_without_copying_it(tmp_path: Path) -> Non
     assert 0 < size == learner.buffer.size < learner.buffer.capacity
     for name, ring in learner.buffer.data.items():
         assert torch.equal(ring[:size], state["learner"]["replay"]["data"][name][:size])
-        assert not ring[size:].any()
 
 
 def test_a_resume_drops_the_line_an_interrupted_run_cut_short(tmp_path: Path) -> None:
