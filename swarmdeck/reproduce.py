@@ -5,14 +5,11 @@ deterministic policies; the classical planner with full and with incomplete info
 the same evaluation seeds. Tables give mean ± 95 % interval over seeds; plots follow the
 paper's Figs. 4-7.
 
-Every finished training run leaves a *record*: one JSON file beside the report
-(``docs/data/<report>/<scenario>/<method>/seed<k>.json``) with its spec, its evaluation, its
-training curves and one recorded episode. Records are small enough to commit, a run whose
-record matches its spec is never trained again, and the report is written from every record
-of the asked budget. The spec holds the run's configs with every default filled in, so a
-record made before a default changed matches nothing: it is reported as stale and left out.
-So a grid too large for one sitting grows over several: each call adds
-the runs it trains, and the report always covers all of them, with the seed count per row.
+Every finished training run leaves a *record* (``swarmdeck.records``) beside the report,
+and a run whose record stands for it is never trained again; the report is written from every
+record of the asked budget. So a grid too large for one sitting grows over several: each call
+adds the runs it trains, and the report always covers all of them, with the seed count per
+row. ``swarmdeck.scheduler`` runs the units side by side as the machine's memory allows.
 """
 
 import argparse
@@ -20,149 +17,33 @@ import json
 import math
 import os
 import sys
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
-from multiprocessing import get_context
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from swarmdeck.algos import learner_config
-from swarmdeck.algos.configs import CmdMaddpgConfig, MaddpgConfig
+from swarmdeck.algos.configs import CmdMaddpgConfig
 from swarmdeck.config import field_types, parse_assignment
 from swarmdeck.env.config import SCENARIOS, EnvConfig, scenario_config
 from swarmdeck.evaluate import HEADLINE, evaluate, interval
+from swarmdeck.records import (
+    CURVE_BLOCK,
+    METHODS,
+    PAPER_SEEDS,
+    Unit,
+    block_means,
+    collect,
+    grid,
+    load_record,
+    write_record,
+)
+from swarmdeck.scheduler import run_units
 
-# Learned methods: name -> (algorithm, overrides). "maddpg+local" is the reward ablation:
-# MADDPG given CMD-MADDPG's global+local reward, to tell the reward's share of any gain from
-# the memory driver's and the delta critic's.
-METHODS: dict[str, tuple[str, dict[str, Any]]] = {
-    "maddpg": ("maddpg", {}),
-    "cmd-maddpg": ("cmd-maddpg", {}),
-    "maddpg+local": ("maddpg", {"reward_mode": "global+local"}),
-}
 COLOURS = {"maddpg": "#0072B2", "cmd-maddpg": "#D55E00", "maddpg+local": "#009E73"}
 COLUMNS = (*HEADLINE, "decision_ms")
-#: Episodes per point of the recorded training curves (the plots' 100-episode means).
-CURVE_BLOCK = 100
 #: The initial condition every method's recorded episode starts from (Fig. 7).
 TRAJECTORY_SEED = 777
-#: 2: the spec holds the run's full configs (1 held only the overrides).
-RECORD_VERSION = 2
-#: Memory a training process takes besides its replay (torch, the networks, the envs).
-PROCESS_OVERHEAD_BYTES = 2_000_000_000
-#: The paper's grid: every scenario and method over these seeds (the default of --seeds).
-PAPER_SEEDS = (0, 1, 2, 3, 4)
-
-
-@dataclass
-class Unit:
-    """One training run of the grid: what it trains, and under which budget."""
-
-    scenario: str
-    method: str
-    seed: int
-    episodes: int
-    eval_episodes: int
-    overrides: dict[str, Any] = field(default_factory=dict)
-
-    def resolved(self) -> tuple[str, MaddpgConfig, EnvConfig]:
-        """The algorithm's name and the run's two configs, every default filled in."""
-        algo, extra = METHODS[self.method]
-        overrides = {**self.overrides, **extra, "episodes": self.episodes}
-        config, env_overrides = learner_config(algo, overrides)
-        return algo, config, scenario_config(self.scenario, **env_overrides)
-
-    def configs(self) -> dict[str, Any]:
-        """The run's configs as plain data, so that a record made before a default changed
-        no longer stands for the run."""
-        _, config, env = self.resolved()
-        return {"algo": asdict(config), "env": asdict(env)}
-
-    def spec(self) -> dict[str, Any]:
-        """What a record must match to stand for this run."""
-        return {"version": RECORD_VERSION, **asdict(self), "configs": self.configs()}
-
-    @classmethod
-    def of(cls, spec: dict[str, Any]) -> "Unit":
-        """The unit a record's spec names (its configs are recomputed, not read)."""
-        return cls(
-            spec["scenario"],
-            spec["method"],
-            spec["seed"],
-            spec["episodes"],
-            spec["eval_episodes"],
-            spec["overrides"],
-        )
-
-    def folder(self, out: Path) -> Path:
-        """Where the run's checkpoint and metrics live while it trains."""
-        return out / self.scenario / self.method / f"seed{self.seed}"
-
-    def record_path(self, records: Path) -> Path:
-        return records / self.scenario / self.method / f"seed{self.seed}.json"
-
-
-def stands_for(recorded: dict[str, Any], unit: Unit) -> bool:
-    """Whether a record's spec stands for ``unit``: the same unit, and every config field the
-    record names at the value the unit resolves it to now. A field added since the record was
-    made is not held against it: a new field's default keeps the earlier behaviour (the rule
-    for adding one, README). A field removed since, or any value changed, is."""
-    current = unit.spec()
-    if {k: v for k, v in recorded.items() if k != "configs"} != {
-        k: v for k, v in current.items() if k != "configs"
-    }:
-        return False
-    configs = recorded.get("configs", {})
-    return set(configs) == set(current["configs"]) and all(
-        configs[part].items() <= current["configs"][part].items() for part in configs
-    )
-
-
-def grid(
-    scenarios: list[str],
-    seeds: list[int],
-    methods: list[str],
-    episodes: int,
-    eval_episodes: int,
-    overrides: dict[str, Any],
-) -> list[Unit]:
-    """The runs to train, in the order they are trained: seed-major, so that every scenario's
-    first seed comes before any scenario's second, and a grid cut short (a session that ends,
-    a machine given back) still covers every scenario."""
-    return [
-        Unit(scenario, method, seed, episodes, eval_episodes, overrides)
-        for seed in seeds
-        for scenario in scenarios
-        for method in methods
-    ]
-
-
-def load_record(path: Path, unit: Unit) -> dict[str, Any] | None:
-    """The run's record if there is one that stands for it, else None."""
-    if not path.exists():
-        return None
-    record: dict[str, Any] = json.loads(path.read_text())
-    return record if stands_for(record.get("spec", {}), unit) else None
-
-
-def block_means(values: list[float], block: int = CURVE_BLOCK) -> list[float]:
-    """The means of consecutive blocks of ``block`` values (the last one may be shorter)."""
-    return [
-        sum(values[i : i + block]) / len(values[i : i + block])
-        for i in range(0, len(values), block)
-    ]
-
-
-def _rounded(value: Any, digits: int = 4) -> Any:
-    """Floats rounded inside nested lists and dicts (records stay small enough to commit)."""
-    if isinstance(value, float):
-        return round(value, digits)
-    if isinstance(value, list):
-        return [_rounded(v, digits) for v in value]
-    if isinstance(value, dict):
-        return {k: _rounded(v, digits) for k, v in value.items()}
-    return value
 
 
 def record_trajectory(
@@ -226,13 +107,7 @@ def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -
         },
         "trajectory": record_trajectory(unit.scenario, unit.overrides, folder),
     }
-    path = unit.record_path(records)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    # The spec stays exact (a rounded override would never match again); the rest is rounded.
-    rounded = {**_rounded(record), "spec": record["spec"]}
-    tmp.write_text(json.dumps(rounded, separators=(",", ":")))
-    tmp.replace(path)
+    path = write_record(unit, record, records)
     drop_replay(folder / CHECKPOINT)  # recorded: the replay is no longer needed
     print(
         f"reproduce: {name}: done, {summary['wall_s'] / 60:.1f} min of training; capture "
@@ -240,129 +115,6 @@ def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -
         flush=True,
     )
     return path
-
-
-def _worker_init() -> None:
-    """One torch thread per worker process: ``jobs`` runs share the cores."""
-    import torch
-
-    torch.set_num_threads(1)
-
-
-def unit_bytes(unit: Unit) -> int:
-    """The memory a unit's training process needs: its replay, allocated up front, and the
-    rest of the process."""
-    from swarmdeck.algos import LEARNERS
-
-    algo, config, env = unit.resolved()
-    return LEARNERS[algo].replay_bytes(config, env) + PROCESS_OVERHEAD_BYTES
-
-
-def available_bytes() -> int | None:
-    """MemAvailable of /proc/meminfo, or None where there is none."""
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return None
-
-
-def next_fitting(pending: list[int], running: list[int], budget: float) -> int | None:
-    """Which pending unit (by its memory need) to start beside the running ones: the first
-    that fits the budget, None if none does. With nothing running, the first always starts,
-    so a unit larger than the budget still runs, alone."""
-    if not pending:
-        return None
-    if not running:
-        return 0
-    used = sum(running)
-    return next((i for i, need in enumerate(pending) if used + need <= budget), None)
-
-
-def run_units(
-    units: list[Unit], out: Path, records: Path, resume: bool, jobs: int, command: str
-) -> None:
-    """Run every unit that has no matching record, ``jobs`` at a time (one torch thread
-    each when more than one), never more at once than the machine's memory holds: a
-    10a5o run's replay alone is 8-11 GB, and two side by side were killed for memory."""
-    todo = [u for u in units if load_record(u.record_path(records), u) is None]
-    budget = available_bytes() or math.inf
-    need = {id(unit): unit_bytes(unit) for unit in todo}
-    for unit in todo:
-        if need[id(unit)] > budget:
-            print(
-                f"reproduce: {unit.scenario} {unit.method} seed {unit.seed} needs "
-                f"{need[id(unit)] / 1e9:.1f} GB, more than the {budget / 1e9:.1f} GB "
-                "available; it runs alone and may be killed for memory",
-                file=sys.stderr,
-            )
-    if jobs <= 1 or len(todo) <= 1:
-        for unit in todo:
-            run_unit(unit, out, records, resume, command)
-        return
-    # Spawned, not forked: torch's thread pools do not survive a fork.
-    with ProcessPoolExecutor(
-        jobs, mp_context=get_context("spawn"), initializer=_worker_init
-    ) as pool:
-        pending = list(todo)
-        running: dict[Future[Path], int] = {}
-        while pending or running:
-            while len(running) < jobs:
-                i = next_fitting([need[id(u)] for u in pending], [*running.values()], budget)
-                if i is None:
-                    break
-                unit = pending.pop(i)
-                future = pool.submit(run_unit, unit, out, records, resume, command)
-                running[future] = need[id(unit)]
-            finished, _ = wait(running, return_when=FIRST_COMPLETED)
-            for future in finished:
-                del running[future]
-                future.result()
-
-
-def collect(
-    records: Path, episodes: int, eval_episodes: int, overrides: dict[str, Any]
-) -> dict[str, dict[str, list[dict[str, Any]]]]:
-    """Every record of this budget: {scenario: {method: [record, ...] by seed}}."""
-    found: dict[str, dict[str, list[dict[str, Any]]]] = {}
-    stale: list[Path] = []
-    for path in sorted(records.glob("*/*/seed*.json")):
-        record = json.loads(path.read_text())
-        spec = record.get("spec", {})
-        if spec.get("method") not in METHODS:
-            continue
-        if (spec.get("episodes"), spec.get("eval_episodes"), spec.get("overrides")) != (
-            episodes,
-            eval_episodes,
-            overrides,
-        ):
-            continue
-        try:
-            current = stands_for(spec, Unit.of(spec))
-        except (ValueError, KeyError):  # a field that no longer exists, a value out of bounds
-            current = False
-        if not current:
-            stale.append(path)
-            continue
-        found.setdefault(spec["scenario"], {}).setdefault(spec["method"], []).append(record)
-    if stale:
-        print(
-            f"reproduce: {len(stale)} record(s) of this budget were made under other defaults "
-            f"or an older record format, left out of the report (train them again with the "
-            f"same arguments): {', '.join(str(p) for p in stale)}",
-            file=sys.stderr,
-        )
-    order = {name: i for i, name in enumerate(SCENARIOS)}
-    return {
-        scenario: {
-            m: sorted(found[scenario][m], key=lambda r: r["spec"]["seed"])
-            for m in METHODS
-            if m in found[scenario]
-        }
-        for scenario in sorted(found, key=lambda s: order.get(s, len(order)))
-    }
 
 
 def _mean_over_seeds(reports: list[dict[str, Any]], metric: str) -> dict[str, float]:
@@ -679,7 +431,9 @@ def main(argv: list[str] | None = None) -> int:
     units = grid(
         args.scenarios, args.seeds, args.methods, args.episodes, args.eval_episodes, overrides
     )
-    run_units(units, out, records, args.resume, args.jobs, _command(args))
+    todo = [u for u in units if load_record(u.record_path(records), u) is None]
+    run = partial(run_unit, out=out, records=records, resume=args.resume, command=_command(args))
+    run_units(todo, run, args.jobs)
     collected = collect(records, args.episodes, args.eval_episodes, overrides)
     images_dir = report.parent / "img"
     images_dir.mkdir(parents=True, exist_ok=True)

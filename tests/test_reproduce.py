@@ -8,7 +8,9 @@ import pytest
 import torch
 
 from swarmdeck.evaluate import evaluate
-from swarmdeck.reproduce import Unit, block_means, grid, image_tag, main, next_fitting, unit_bytes
+from swarmdeck.records import Unit, block_means, grid
+from swarmdeck.reproduce import image_tag, main
+from swarmdeck.scheduler import next_fitting, unit_bytes
 
 TINY = ["--episodes", "2", "--eval-episodes", "2", "--set", "max_steps=10"]
 

@@ -1,0 +1,201 @@
+"""Records: what a finished training run of the paper's grid leaves, and which runs they
+stand for.
+
+A *unit* is one run of the grid (scenario, method, seed, budget, settings). A finished unit
+leaves a *record*: one JSON file (``<records>/<scenario>/<method>/seed<k>.json``) with its
+spec, its evaluation, its training curves and one recorded episode. Records are small enough
+to commit, and a unit whose record stands for it is never trained again. The spec holds the
+run's configs with every default filled in, so a record made before a default changed stands
+for nothing: ``collect`` reports it as stale and leaves it out. ``swarmdeck.reproduce`` trains
+the units and writes the report from the records; ``swarmdeck.scheduler`` runs units side by
+side.
+"""
+
+import json
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from swarmdeck.algos import learner_config
+from swarmdeck.algos.configs import MaddpgConfig
+from swarmdeck.env.config import SCENARIOS, EnvConfig, scenario_config
+
+# Learned methods: name -> (algorithm, overrides). "maddpg+local" is the reward ablation:
+# MADDPG given CMD-MADDPG's global+local reward, to tell the reward's share of any gain from
+# the memory driver's and the delta critic's.
+METHODS: dict[str, tuple[str, dict[str, Any]]] = {
+    "maddpg": ("maddpg", {}),
+    "cmd-maddpg": ("cmd-maddpg", {}),
+    "maddpg+local": ("maddpg", {"reward_mode": "global+local"}),
+}
+#: Episodes per point of the recorded training curves (the plots' 100-episode means).
+CURVE_BLOCK = 100
+#: 2: the spec holds the run's full configs (1 held only the overrides).
+RECORD_VERSION = 2
+#: The paper's grid: every scenario and method over these seeds (the default of --seeds).
+PAPER_SEEDS = (0, 1, 2, 3, 4)
+
+
+@dataclass
+class Unit:
+    """One training run of the grid: what it trains, and under which budget."""
+
+    scenario: str
+    method: str
+    seed: int
+    episodes: int
+    eval_episodes: int
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+    def resolved(self) -> tuple[str, MaddpgConfig, EnvConfig]:
+        """The algorithm's name and the run's two configs, every default filled in."""
+        algo, extra = METHODS[self.method]
+        overrides = {**self.overrides, **extra, "episodes": self.episodes}
+        config, env_overrides = learner_config(algo, overrides)
+        return algo, config, scenario_config(self.scenario, **env_overrides)
+
+    def configs(self) -> dict[str, Any]:
+        """The run's configs as plain data, so that a record made before a default changed
+        no longer stands for the run."""
+        _, config, env = self.resolved()
+        return {"algo": asdict(config), "env": asdict(env)}
+
+    def spec(self) -> dict[str, Any]:
+        """What a record must match to stand for this run."""
+        return {"version": RECORD_VERSION, **asdict(self), "configs": self.configs()}
+
+    @classmethod
+    def of(cls, spec: dict[str, Any]) -> "Unit":
+        """The unit a record's spec names (its configs are recomputed, not read)."""
+        return cls(
+            spec["scenario"],
+            spec["method"],
+            spec["seed"],
+            spec["episodes"],
+            spec["eval_episodes"],
+            spec["overrides"],
+        )
+
+    def folder(self, out: Path) -> Path:
+        """Where the run's checkpoint and metrics live while it trains."""
+        return out / self.scenario / self.method / f"seed{self.seed}"
+
+    def record_path(self, records: Path) -> Path:
+        return records / self.scenario / self.method / f"seed{self.seed}.json"
+
+
+def stands_for(recorded: dict[str, Any], unit: Unit) -> bool:
+    """Whether a record's spec stands for ``unit``: the same unit, and every config field the
+    record names at the value the unit resolves it to now. A field added since the record was
+    made is not held against it: a new field's default keeps the earlier behaviour (the rule
+    for adding one, README). A field removed since, or any value changed, is."""
+    current = unit.spec()
+    if {k: v for k, v in recorded.items() if k != "configs"} != {
+        k: v for k, v in current.items() if k != "configs"
+    }:
+        return False
+    configs = recorded.get("configs", {})
+    return set(configs) == set(current["configs"]) and all(
+        configs[part].items() <= current["configs"][part].items() for part in configs
+    )
+
+
+def grid(
+    scenarios: list[str],
+    seeds: list[int],
+    methods: list[str],
+    episodes: int,
+    eval_episodes: int,
+    overrides: dict[str, Any],
+) -> list[Unit]:
+    """The runs to train, in the order they are trained: seed-major, so that every scenario's
+    first seed comes before any scenario's second, and a grid cut short (a session that ends,
+    a machine given back) still covers every scenario."""
+    return [
+        Unit(scenario, method, seed, episodes, eval_episodes, overrides)
+        for seed in seeds
+        for scenario in scenarios
+        for method in methods
+    ]
+
+
+def load_record(path: Path, unit: Unit) -> dict[str, Any] | None:
+    """The run's record if there is one that stands for it, else None."""
+    if not path.exists():
+        return None
+    record: dict[str, Any] = json.loads(path.read_text())
+    return record if stands_for(record.get("spec", {}), unit) else None
+
+
+def block_means(values: list[float], block: int = CURVE_BLOCK) -> list[float]:
+    """The means of consecutive blocks of ``block`` values (the last one may be shorter)."""
+    return [
+        sum(values[i : i + block]) / len(values[i : i + block])
+        for i in range(0, len(values), block)
+    ]
+
+
+def rounded(value: Any, digits: int = 4) -> Any:
+    """Floats rounded inside nested lists and dicts (records stay small enough to commit)."""
+    if isinstance(value, float):
+        return round(value, digits)
+    if isinstance(value, list):
+        return [rounded(v, digits) for v in value]
+    if isinstance(value, dict):
+        return {k: rounded(v, digits) for k, v in value.items()}
+    return value
+
+
+def write_record(unit: Unit, record: dict[str, Any], records: Path) -> Path:
+    """Write a finished unit's record (atomically: a reader never sees half of one); the
+    spec stays exact (a rounded override would never match again), the rest is rounded."""
+    path = unit.record_path(records)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({**rounded(record), "spec": record["spec"]}, separators=(",", ":")))
+    tmp.replace(path)
+    return path
+
+
+def collect(
+    records: Path, episodes: int, eval_episodes: int, overrides: dict[str, Any]
+) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    """Every record of this budget: {scenario: {method: [record, ...] by seed}}."""
+    found: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    stale: list[Path] = []
+    for path in sorted(records.glob("*/*/seed*.json")):
+        record = json.loads(path.read_text())
+        spec = record.get("spec", {})
+        if spec.get("method") not in METHODS:
+            continue
+        if (spec.get("episodes"), spec.get("eval_episodes"), spec.get("overrides")) != (
+            episodes,
+            eval_episodes,
+            overrides,
+        ):
+            continue
+        try:
+            current = stands_for(spec, Unit.of(spec))
+        except (ValueError, KeyError):  # a field that no longer exists, a value out of bounds
+            current = False
+        if not current:
+            stale.append(path)
+            continue
+        found.setdefault(spec["scenario"], {}).setdefault(spec["method"], []).append(record)
+    if stale:
+        print(
+            f"reproduce: {len(stale)} record(s) of this budget were made under other defaults "
+            f"or an older record format, left out of the report (train them again with the "
+            f"same arguments): {', '.join(str(p) for p in stale)}",
+            file=sys.stderr,
+        )
+    order = {name: i for i, name in enumerate(SCENARIOS)}
+    return {
+        scenario: {
+            m: sorted(found[scenario][m], key=lambda r: r["spec"]["seed"])
+            for m in METHODS
+            if m in found[scenario]
+        }
+        for scenario in sorted(found, key=lambda s: order.get(s, len(order)))
+    }

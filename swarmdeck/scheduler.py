@@ -1,0 +1,94 @@
+"""Training runs side by side on one machine, as many at once as its cores and memory hold.
+
+A run's replay is allocated up front and is most of its memory (a 10a5o CMD-MADDPG run's is
+11.5 GB), so the scheduler starts a run beside the running ones only while their needs fit
+what the machine has available: two 10a5o runs side by side were killed for memory once.
+"""
+
+import math
+import sys
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from multiprocessing import get_context
+from pathlib import Path
+
+from swarmdeck.records import Unit
+
+#: Memory a training process takes besides its replay (torch, the networks, the envs).
+PROCESS_OVERHEAD_BYTES = 2_000_000_000
+
+
+def unit_bytes(unit: Unit) -> int:
+    """The memory a unit's training process needs: its replay, allocated up front, and the
+    rest of the process."""
+    from swarmdeck.algos import LEARNERS
+
+    algo, config, env = unit.resolved()
+    return LEARNERS[algo].replay_bytes(config, env) + PROCESS_OVERHEAD_BYTES
+
+
+def available_bytes() -> int | None:
+    """MemAvailable of /proc/meminfo, or None where there is none."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def next_fitting(pending: list[int], running: list[int], budget: float) -> int | None:
+    """Which pending unit (by its memory need) to start beside the running ones: the first
+    that fits the budget, None if none does. With nothing running, the first always starts,
+    so a unit larger than the budget still runs, alone."""
+    if not pending:
+        return None
+    if not running:
+        return 0
+    used = sum(running)
+    return next((i for i, need in enumerate(pending) if used + need <= budget), None)
+
+
+def _worker_init() -> None:
+    """One torch thread per worker process: ``jobs`` runs share the cores."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def run_units(units: list[Unit], run: Callable[[Unit], Path], jobs: int) -> None:
+    """``run`` every unit in order, ``jobs`` at a time in worker processes (one torch thread
+    each) when more than one, never more at once than the machine's memory holds. ``run``
+    must be picklable (a module-level function, or a ``functools.partial`` of one)."""
+    budget = available_bytes() or math.inf
+    need = {id(unit): unit_bytes(unit) for unit in units}
+    for unit in units:
+        if need[id(unit)] > budget:
+            print(
+                f"reproduce: {unit.scenario} {unit.method} seed {unit.seed} needs "
+                f"{need[id(unit)] / 1e9:.1f} GB, more than the {budget / 1e9:.1f} GB "
+                "available; it runs alone and may be killed for memory",
+                file=sys.stderr,
+            )
+    if jobs <= 1 or len(units) <= 1:
+        for unit in units:
+            run(unit)
+        return
+    # Spawned, not forked: torch's thread pools do not survive a fork.
+    with ProcessPoolExecutor(
+        jobs, mp_context=get_context("spawn"), initializer=_worker_init
+    ) as pool:
+        pending = list(units)
+        running: dict[Future[Path], int] = {}
+        while pending or running:
+            while len(running) < jobs:
+                i = next_fitting([need[id(u)] for u in pending], [*running.values()], budget)
+                if i is None:
+                    break
+                unit = pending.pop(i)
+                running[pool.submit(run, unit)] = need[id(unit)]
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished:
+                del running[future]
+                future.result()
