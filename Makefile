@@ -82,6 +82,7 @@ bench-train: $(STAMP)
 ## docs/data/results/, so it can be stopped and started again.
 reproduce: $(STAMP)
 	OMP_NUM_THREADS=1 $(BIN)/swarmdeck reproduce --resume --jobs $(or $(JOBS),2)
+	$(BIN)/swarmdeck summary
 
 docs: $(STAMP)
 	$(BIN)/python -m swarmdeck.docs docs

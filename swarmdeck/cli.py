@@ -139,15 +139,22 @@ def main(argv: list[str] | None = None) -> int:
         "reproduce", help="the paper's comparison -> docs/results.md", add_help=False
     )
     rep.set_defaults(func=None)
+    summ = sub.add_parser(
+        "summary",
+        help="every report's recorded runs on one page -> docs/summary.md",
+        add_help=False,
+    )
+    summ.set_defaults(func=None)
     raw = sys.argv[1:] if argv is None else argv
     plugin = _plugin(raw[0]) if raw else None
     if plugin is not None:
         return plugin(raw[1:])
-    if raw[:1] == ["reproduce"]:
-        from swarmdeck.reproduce import main as reproduce
+    if raw[:1] in (["reproduce"], ["summary"]):
+        from swarmdeck import reproduce, summary
 
+        run = reproduce.main if raw[0] == "reproduce" else summary.main
         try:
-            return reproduce(raw[1:])
+            return run(raw[1:])
         except ValueError as err:
             print(f"swarmdeck: error: {err}", file=sys.stderr)
             return 2
