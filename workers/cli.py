@@ -15,6 +15,7 @@ reachable within --connect-timeout seconds.
 """
 
 import argparse
+import faulthandler
 import logging
 import os
 import signal
@@ -195,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    # SIGUSR1 writes every thread's stack to stderr, for a worker that does not stop.
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     log.info(
         "worker %s on %s with %d slot(s)%s, data in %s",
         api.worker_id,

@@ -89,12 +89,19 @@ def alive(pid: int) -> bool:
     return state != "Z"
 
 
-def stop_process(process: subprocess.Popen[bytes], grace_s: float) -> None:
-    """SIGTERM the process, then SIGKILL its whole session after ``grace_s``."""
+def stop_process(
+    process: subprocess.Popen[bytes], grace_s: float, dump_stacks: bool = False
+) -> None:
+    """SIGTERM the process, then SIGKILL its whole session after ``grace_s``; with
+    ``dump_stacks``, a process still running then is first sent SIGUSR1 (a worker writes its
+    threads' stacks to its log on it), so that the log shows where it hung."""
     if process.poll() is None:
         process.send_signal(signal.SIGTERM)
         with contextlib.suppress(subprocess.TimeoutExpired):
             process.wait(grace_s)
+        if dump_stacks and process.poll() is None:
+            process.send_signal(signal.SIGUSR1)
+            time.sleep(2)
     with contextlib.suppress(ProcessLookupError):
         os.killpg(process.pid, signal.SIGKILL)
     process.wait(10)
@@ -120,8 +127,8 @@ class Process:
     def pid(self) -> int:
         return self.process.pid
 
-    def stop(self, grace_s: float = 30.0) -> None:
-        stop_process(self.process, grace_s)
+    def stop(self, grace_s: float = 30.0, dump_stacks: bool = False) -> None:
+        stop_process(self.process, grace_s, dump_stacks)
         self.stream.close()
 
 
@@ -315,5 +322,7 @@ class RayAgent:
         return info
 
     def stop(self, grace_s: float = 30.0) -> int | None:
-        self.agent.stop(grace_s)
+        """SIGTERM, SIGKILL after ``grace_s``; the exit code (negative: killed by a signal).
+        An agent that has not exited by then writes its threads' stacks to its log first."""
+        self.agent.stop(grace_s, dump_stacks=True)
         return self.agent.process.returncode

@@ -3,6 +3,7 @@
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -67,8 +68,13 @@ def test_the_command_trains_a_run_and_stops_on_sigterm(
         wait_until(lambda: 1 in state.finishes or agent.poll() is not None, what="the finish")
         assert state.finishes[1]["status"] == "succeeded"
         assert state.steps(1) == list(range(8))
+        agent.send_signal(signal.SIGUSR1)  # the threads' stacks to stderr; it keeps running
+        time.sleep(1)
+        assert agent.poll() is None
     finally:
         agent.send_signal(signal.SIGTERM)
         _, err = agent.communicate(timeout=30)
     assert agent.returncode == 0, err
     assert "claimed run 1 attempt 1" in err
+    assert "Thread 0x" in err  # faulthandler's dump names every thread
+    assert 'workers/agent.py", line' in err  # ... with its frames: the claim loop's

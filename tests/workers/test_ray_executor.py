@@ -29,6 +29,7 @@ from tests.workers.ray_cluster import (
     RayHead,
     alive,
     runner_pids,
+    tail,
     wait_until,
 )
 from workers.api import ClaimedRun
@@ -181,16 +182,13 @@ def test_a_run_no_node_can_hold_fails_at_once(backend: Backend, start_agent: Any
     assert "127.0.0.1: CPU 2, GPU 0" in final["reason"]
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="in two full `make test` runs the Ray agent did not exit within 90 s of SIGTERM "
-    "(it passes alone and with its module); the cause is not found yet",
-)
 def test_a_stopping_agent_hands_its_run_back(backend: Backend, start_agent: Any) -> None:
     agent: RayAgent = start_agent()
     run_id = backend.launch(LONG)
     backend.wait_for(run_id, lambda r: r["episodes_done"] >= 2, "some progress")
-    assert agent.stop(grace_s=90) == 0  # a clean exit, however loaded the machine
+    code = agent.stop(grace_s=90)
+    # A clean exit, however loaded the machine; if not, the log ends with the agent's stacks.
+    assert code == 0, f"the agent exited with {code}:\n{tail(agent.agent.log, 200)}"
     final = backend.wait_for(run_id, lambda r: r["status"] != "running", "the hand-back", 30)
     assert final["status"] == "queued"
     assert "shut down before the run finished" in final["reason"]
