@@ -29,6 +29,9 @@ to the backend over HTTP; this side never touches the run's data. What a ``RayRu
   (resuming from its last checkpoint) or, when its attempts are used, fails the run with it.
 - **Stop.** ``request_shutdown`` cancels the task (not forced): the task's supervisor finishes
   its attempt failed-retryable as a stopping local worker does, and this side makes sure of it.
+  A task that does not end within the grace above is forced like any other, and its run is
+  handed back all the same. The task's stream is only ever read with a bound (the poll
+  interval): a blocking read once hung the agent, under load, past its own grace.
   A driver that exits takes its tasks with it (Ray's ownership); their leases then expire.
 """
 
@@ -268,17 +271,34 @@ class RayRun:
             self._escalate()
 
     def _take_item(self) -> bool:
-        """Reads the task's next item; True once the task has ended (result, error or end)."""
+        """Reads the task's next item if it comes within the poll interval; True once the task
+        has ended (result, error or end).
+
+        The read is bounded: ``next()`` on the stream blocks, and after a cancel the stream can
+        end long before the task's return object exists. Under load that happened (the agent
+        then hung in ``next()`` past its 90 s grace and never forced the cancel). A read that
+        times out returns False, so the loop goes on heartbeating and escalating.
+        ``_next_sync(timeout_s)`` is the bounded ``next()`` of Ray's ObjectRefGenerator (private,
+        hence the pinned Ray version; a nil ref means nothing yet)."""
         try:
-            ref = next(self.task)
+            ref = self.task._next_sync(timeout_s=self.ray_options.poll_s)
         except StopIteration:
             return self._ended_without_result()
+        if ref.is_nil():
+            return False
         try:
             item = ray.get(ref)
         except TaskCancelledError as err:
             return self._cancelled(err)
         except RayError as err:
             self.error = describe_ray_error(err)
+            if self.shutdown.is_set() and self.cancelled_at is not None:
+                # The task ignored our cancel as the worker stops, and was forced: its Ray
+                # worker was killed. The run goes back to the queue all the same.
+                log.info("%s: Ray task forced to end by the stop of the worker", self.label)
+                self._finish_here(self._shutdown_reason(), retryable=True)
+                self.ended = "shut down"
+                return True
             self._task_died()
             return True
         if self.started is None:

@@ -8,11 +8,12 @@ hands its runs back. The pure parts (the resource rule, error names, the CLI's e
 tested without Ray at the end.
 """
 
+import inspect
 import os
 import signal
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import httpx
 import pytest
@@ -32,10 +33,13 @@ from tests.workers.ray_cluster import (
     tail,
     wait_until,
 )
-from workers.api import ClaimedRun
+from workers.agent import AgentOptions
+from workers.api import ClaimedRun, WorkerApi
 from workers.cli import main
 from workers.ray_executor import (
     NodeCapacity,
+    RayOptions,
+    RayRun,
     RunResources,
     describe_ray_error,
     resources_for,
@@ -239,6 +243,30 @@ def test_ray_errors_are_named() -> None:
     assert describe_ray_error(crashed).startswith("WorkerCrashedError: The worker died")
     wrapped = RayTaskError("train_claimed_run", "Traceback ...", ImportError("no swarmdeck"))
     assert describe_ray_error(wrapped) == "RayTaskError(ImportError): no swarmdeck"
+
+
+class StreamNotThere:
+    """A task's stream whose next item does not come within a read's bound: what a cancelled
+    task's stream can look like once it has ended before the task's return object exists."""
+
+    def __init__(self) -> None:
+        self.timeouts: list[float | None] = []
+
+    def _next_sync(self, timeout_s: float | None = None) -> "ray.ObjectRef[Any]":
+        self.timeouts.append(timeout_s)
+        return ray.ObjectRef.nil()
+
+
+def test_reading_the_task_stream_never_blocks_past_the_poll_interval() -> None:
+    # Ray's generator has the bounded read that RayRun uses (a private API: pinned Ray).
+    assert "timeout_s" in inspect.signature(ray.ObjectRefGenerator._next_sync).parameters
+    run = RayRun(
+        cast(WorkerApi, None), "t" * 40, claimed({}), AgentOptions(), RayOptions("x", poll_s=0.25)
+    )
+    run.task = StreamNotThere()
+    assert run._take_item() is False  # nothing yet: back to heartbeats and escalation
+    assert run.task.timeouts == [0.25]
+    assert (run.result, run.ended, run.error) == (None, "", "")
 
 
 def test_the_cli_names_a_missing_ray_address(
