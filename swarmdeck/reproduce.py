@@ -401,6 +401,12 @@ def main(argv: list[str] | None = None) -> int:
         "--methods", nargs="+", choices=list(METHODS), default=list(METHODS), metavar="METHOD"
     )
     parser.add_argument(
+        "--report-only",
+        action="store_true",
+        help="train nothing: write the report from the records there are (after pulling "
+        "records made elsewhere, or to see a partial grid)",
+    )
+    parser.add_argument(
         "--set",
         action="append",
         default=[],
@@ -431,7 +437,11 @@ def main(argv: list[str] | None = None) -> int:
     units = grid(
         args.scenarios, args.seeds, args.methods, args.episodes, args.eval_episodes, overrides
     )
-    todo = [u for u in units if load_record(u.record_path(records), u) is None]
+    todo = (
+        []
+        if args.report_only
+        else [u for u in units if load_record(u.record_path(records), u) is None]
+    )
     run = partial(run_unit, out=out, records=records, resume=args.resume, command=_command(args))
     run_units(todo, run, args.jobs)
     collected = collect(records, args.episodes, args.eval_episodes, overrides)

@@ -117,6 +117,13 @@ def test_a_recorded_run_is_not_trained_again_and_seeds_accumulate(
     assert "--seeds 0 --episodes" in text
     assert "--seeds 1 --episodes" in text
 
+    # --report-only trains nothing, and reports what there is.
+    assert main([*_args(tmp_path, "--scenarios", "3a2o", "--seeds", "2"), "--report-only"]) == 0
+    assert "training" not in capsys.readouterr().out
+    assert not (tmp_path / "docs/data/results/3a2o/maddpg/seed2.json").exists()
+    assert not list((tmp_path / "runs").glob("3a2o/*/seed2"))
+    assert _rows(report)["maddpg"][0] == "2"
+
     # A record of another budget is not this report's: a third call at 3 episodes sees none.
     args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "--methods", "maddpg")
     args[args.index("--episodes") + 1] = "3"
