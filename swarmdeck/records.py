@@ -101,6 +101,15 @@ def stands_for(recorded: dict[str, Any], unit: Unit) -> bool:
     )
 
 
+def is_current(spec: dict[str, Any]) -> bool:
+    """Whether a record's spec still stands for the run it names (a record made under
+    other defaults, or naming a field that no longer exists, does not)."""
+    try:
+        return stands_for(spec, Unit.of(spec))
+    except (ValueError, KeyError, TypeError):  # a removed field, a value out of bounds
+        return False
+
+
 def grid(
     scenarios: list[str],
     seeds: list[int],
@@ -175,11 +184,7 @@ def collect(
             overrides,
         ):
             continue
-        try:
-            current = stands_for(spec, Unit.of(spec))
-        except (ValueError, KeyError):  # a field that no longer exists, a value out of bounds
-            current = False
-        if not current:
+        if not is_current(spec):
             stale.append(path)
             continue
         found.setdefault(spec["scenario"], {}).setdefault(spec["method"], []).append(record)

@@ -19,7 +19,7 @@ from typing import Any
 
 from swarmdeck.env.config import SCENARIOS
 from swarmdeck.evaluate import interval
-from swarmdeck.records import METHODS, Unit, stands_for
+from swarmdeck.records import METHODS, is_current
 
 #: The paper's budget (training episodes, evaluation episodes), reproduce's default: a row
 #: under another budget names it.
@@ -56,14 +56,6 @@ def records_of(data: Path) -> Iterator[tuple[Path, dict[str, Any]]]:
         yield path, json.loads(path.read_text())
 
 
-def current(spec: dict[str, Any]) -> bool:
-    """Whether a record still stands for the run its spec names."""
-    try:
-        return stands_for(spec, Unit.of(spec))
-    except (ValueError, KeyError, TypeError):  # a removed field, a value out of bounds
-        return False
-
-
 def gather(
     data: Path,
 ) -> tuple[dict[Settings, dict[int, tuple[dict[str, Any], str]]], list[Path]]:
@@ -76,7 +68,7 @@ def gather(
         spec = record.get("spec", {})
         if spec.get("method") not in METHODS:
             continue
-        if not current(spec):
+        if not is_current(spec):
             stale.append(path)
             continue
         key = Settings(
