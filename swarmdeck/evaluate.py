@@ -35,6 +35,13 @@ def interval(values: list[float]) -> dict[str, float]:
     return {"mean": mean, "ci95": 1.96 * math.sqrt(var / n), "n": n}
 
 
+def format_interval(figure: dict[str, float], digits: int = 3) -> str:
+    """An ``interval`` as "mean ± ci95"; a single value has no interval, and shows none."""
+    if figure["n"] < 2:
+        return f"{figure['mean']:.{digits}f}"
+    return f"{figure['mean']:.{digits}f} ± {figure['ci95']:.{digits}f}"
+
+
 def load_learner(checkpoint: Path, device: str = "cpu") -> tuple[MADDPG, dict[str, Any]]:
     """The learner saved in a run folder (its config.json and checkpoint.pt)."""
     folder = checkpoint if checkpoint.is_dir() else checkpoint.parent

@@ -13,6 +13,7 @@ side.
 
 import json
 import sys
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,6 +36,9 @@ CURVE_BLOCK = 100
 RECORD_VERSION = 2
 #: The paper's grid: every scenario and method over these seeds (the default of --seeds).
 PAPER_SEEDS = (0, 1, 2, 3, 4)
+#: The paper's budget (Table 1): training episodes per run; and our evaluation episodes.
+TABLE1_EPISODES = 20_000
+EVAL_EPISODES = 200
 
 
 @dataclass
@@ -167,17 +171,28 @@ def write_record(unit: Unit, record: dict[str, Any], records: Path) -> Path:
     return path
 
 
+def records_in(records: Path) -> Iterator[tuple[Path, dict[str, Any]]]:
+    """Every record of a learned method in one report's folder
+    (``<records>/<scenario>/<method>/seed<k>.json``), with its path."""
+    for path in sorted(records.glob("*/*/seed*.json")):
+        record: dict[str, Any] = json.loads(path.read_text())
+        if record.get("spec", {}).get("method") in METHODS:
+            yield path, record
+
+
+def scenario_rank(name: str) -> int:
+    """Where a scenario comes in tables: the registry's order, unknown names last."""
+    return list(SCENARIOS).index(name) if name in SCENARIOS else len(SCENARIOS)
+
+
 def collect(
     records: Path, episodes: int, eval_episodes: int, overrides: dict[str, Any]
 ) -> dict[str, dict[str, list[dict[str, Any]]]]:
     """Every record of this budget: {scenario: {method: [record, ...] by seed}}."""
     found: dict[str, dict[str, list[dict[str, Any]]]] = {}
     stale: list[Path] = []
-    for path in sorted(records.glob("*/*/seed*.json")):
-        record = json.loads(path.read_text())
-        spec = record.get("spec", {})
-        if spec.get("method") not in METHODS:
-            continue
+    for path, record in records_in(records):
+        spec = record["spec"]
         if (spec.get("episodes"), spec.get("eval_episodes"), spec.get("overrides")) != (
             episodes,
             eval_episodes,
@@ -195,12 +210,11 @@ def collect(
             f"same arguments): {', '.join(str(p) for p in stale)}",
             file=sys.stderr,
         )
-    order = {name: i for i, name in enumerate(SCENARIOS)}
     return {
         scenario: {
             m: sorted(found[scenario][m], key=lambda r: r["spec"]["seed"])
             for m in METHODS
             if m in found[scenario]
         }
-        for scenario in sorted(found, key=lambda s: order.get(s, len(order)))
+        for scenario in sorted(found, key=scenario_rank)
     }

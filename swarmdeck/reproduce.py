@@ -26,11 +26,13 @@ from swarmdeck.algos import learner_config
 from swarmdeck.algos.configs import CmdMaddpgConfig
 from swarmdeck.config import field_types, parse_assignment
 from swarmdeck.env.config import SCENARIOS, EnvConfig, scenario_config
-from swarmdeck.evaluate import HEADLINE, evaluate, interval
+from swarmdeck.evaluate import HEADLINE, evaluate, format_interval, interval
 from swarmdeck.records import (
     CURVE_BLOCK,
+    EVAL_EPISODES,
     METHODS,
     PAPER_SEEDS,
+    TABLE1_EPISODES,
     Unit,
     block_means,
     collect,
@@ -119,13 +121,6 @@ def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -
 
 def _mean_over_seeds(reports: list[dict[str, Any]], metric: str) -> dict[str, float]:
     return interval([r[metric]["mean"] for r in reports])
-
-
-def _cell(figure: dict[str, float]) -> str:
-    """Mean ± 95 % interval; a single seed has no interval, and shows none."""
-    if figure["n"] < 2:
-        return f"{figure['mean']:.3f}"
-    return f"{figure['mean']:.3f} ± {figure['ci95']:.3f}"
 
 
 def tabulate(
@@ -294,7 +289,8 @@ def write_report(
         "per run):\n",
         *(f"- `{c}`" for c in commands),
         "",
-        f"Budget: {args.episodes:,} training episodes per run (the paper's Table 1: 20,000), "
+        f"Budget: {args.episodes:,} training episodes per run (the paper's Table 1: "
+        f"{TABLE1_EPISODES:,}), "
         f"{args.eval_episodes} evaluation episodes per seed; the seeds column says how many "
         "seeds each row averages.",
         "Each learner is trained with its defaults (docs/algorithms.md)"
@@ -323,7 +319,7 @@ def write_report(
             "|---|---|---|---|---|---|---|---|---|",
         ]
         for method, row in rows.items():
-            cells = [_cell(row[m]) for m in COLUMNS] + [_cell(row["train_wall_s"])]
+            cells = [format_interval(row[m]) for m in [*COLUMNS, "train_wall_s"]]
             n = row["capture_rate"]["n"]
             lines.append(f"| {method} | {n} | " + " | ".join(cells) + " |")
         lines.append("")
@@ -383,8 +379,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="swarmdeck reproduce")
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS))
     parser.add_argument("--seeds", type=int, nargs="+", default=list(PAPER_SEEDS))
-    parser.add_argument("--episodes", type=int, default=20_000)
-    parser.add_argument("--eval-episodes", type=int, default=200)
+    parser.add_argument("--episodes", type=int, default=TABLE1_EPISODES)
+    parser.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES)
     parser.add_argument("--out", default="runs/reproduce", help="checkpoints while training")
     parser.add_argument("--report", default="docs/results.md")
     parser.add_argument(

@@ -12,18 +12,20 @@ and named.
 import argparse
 import json
 import os
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from swarmdeck.env.config import SCENARIOS
-from swarmdeck.evaluate import interval
-from swarmdeck.records import METHODS, is_current
+from swarmdeck.evaluate import format_interval, interval
+from swarmdeck.records import (
+    EVAL_EPISODES,
+    METHODS,
+    TABLE1_EPISODES,
+    is_current,
+    records_in,
+    scenario_rank,
+)
 
-#: The paper's budget (training episodes, evaluation episodes), reproduce's default: a row
-#: under another budget names it.
-TABLE1 = (20_000, 200)
 COLUMNS = (
     ("capture_rate", "capture rate"),
     ("tec", "TEC"),
@@ -45,15 +47,9 @@ class Settings:
     def label(self) -> str:
         pairs = json.loads(self.overrides)
         parts = [f"`{k}={json.dumps(v)}`" for k, v in sorted(pairs.items())]
-        if (self.episodes, self.eval_episodes) != TABLE1:
+        if (self.episodes, self.eval_episodes) != (TABLE1_EPISODES, EVAL_EPISODES):
             parts.append(f"{self.episodes:,} episodes, {self.eval_episodes} evaluated")
         return ", ".join(parts) or "defaults"
-
-
-def records_of(data: Path) -> Iterator[tuple[Path, dict[str, Any]]]:
-    """Every record under ``data`` (``<report>/<scenario>/<method>/seed<k>.json``)."""
-    for path in sorted(data.glob("*/*/*/seed*.json")):
-        yield path, json.loads(path.read_text())
 
 
 def gather(
@@ -64,45 +60,34 @@ def gather(
     later finished)."""
     rows: dict[Settings, dict[int, tuple[dict[str, Any], str]]] = {}
     stale: list[Path] = []
-    for path, record in records_of(data):
-        spec = record.get("spec", {})
-        if spec.get("method") not in METHODS:
-            continue
-        if not is_current(spec):
-            stale.append(path)
-            continue
-        key = Settings(
-            spec["scenario"],
-            spec["method"],
-            spec["episodes"],
-            spec["eval_episodes"],
-            json.dumps(spec["overrides"], sort_keys=True),
-        )
-        report = path.parents[2].name
-        seeds = rows.setdefault(key, {})
-        earlier = seeds.get(spec["seed"])
-        if earlier is None or earlier[0].get("finished", "") < record.get("finished", ""):
-            seeds[spec["seed"]] = (record, report)
+    for folder in sorted(f for f in data.iterdir() if f.is_dir()):  # one per report
+        for path, record in records_in(folder):
+            spec = record["spec"]
+            if not is_current(spec):
+                stale.append(path)
+                continue
+            key = Settings(
+                spec["scenario"],
+                spec["method"],
+                spec["episodes"],
+                spec["eval_episodes"],
+                json.dumps(spec["overrides"], sort_keys=True),
+            )
+            seeds = rows.setdefault(key, {})
+            earlier = seeds.get(spec["seed"])
+            if earlier is None or earlier[0].get("finished", "") < record.get("finished", ""):
+                seeds[spec["seed"]] = (record, folder.name)
     return rows, stale
-
-
-def _cell(values: list[float], digits: int = 3) -> str:
-    """Mean ± 95 % interval; a single seed has no interval, and shows none."""
-    figure = interval(values)
-    if figure["n"] < 2:
-        return f"{figure['mean']:.{digits}f}"
-    return f"{figure['mean']:.{digits}f} ± {figure['ci95']:.{digits}f}"
 
 
 def write_summary(data: Path, path: Path) -> int:
     """Write the page; returns the number of rows."""
     rows, stale = gather(data)
     method_order = {m: i for i, m in enumerate(METHODS)}
-    scenario_order = {s: i for i, s in enumerate(SCENARIOS)}
     keys = sorted(
         rows,
         key=lambda k: (
-            scenario_order.get(k.scenario, len(scenario_order)),
+            scenario_rank(k.scenario),
             method_order[k.method],
             k.overrides != "{}",
             k.label(),
@@ -134,8 +119,10 @@ def write_summary(data: Path, path: Path) -> int:
         by_seed = rows[key]
         records = [by_seed[s][0] for s in sorted(by_seed)]
         reports = sorted({report for _, report in by_seed.values()})
-        cells = [_cell([r["eval"][m]["mean"] for r in records]) for m, _ in COLUMNS]
-        minutes = _cell([r["train"]["wall_s"] / 60 for r in records], digits=1)
+        cells = [
+            format_interval(interval([r["eval"][m]["mean"] for r in records])) for m, _ in COLUMNS
+        ]
+        minutes = format_interval(interval([r["train"]["wall_s"] / 60 for r in records]), 1)
         links = ", ".join(
             f"[{name}]({_link(data.parent / f'{name}.md', docs)})" for name in reports
         )

@@ -256,8 +256,7 @@ class RayRun:
         heartbeat_every = max(0.05, min(self.run.lease_s / 3, 5.0))
         next_heartbeat = time.monotonic() + heartbeat_every
         while True:
-            ready, _ = ray.wait([self.task], timeout=self.ray_options.poll_s)
-            if ready and self._take_item():
+            if self._take_item():  # waits up to poll_s for the task's next item
                 return
             if self.killed.is_set():
                 self._cancel("the worker is being killed", force=True)
@@ -295,10 +294,7 @@ class RayRun:
             if self.shutdown.is_set() and self.cancelled_at is not None:
                 # The task ignored our cancel as the worker stops, and was forced: its Ray
                 # worker was killed. The run goes back to the queue all the same.
-                log.info("%s: Ray task forced to end by the stop of the worker", self.label)
-                self._finish_here(self._shutdown_reason(), retryable=True)
-                self.ended = "shut down"
-                return True
+                return self._handed_back("forced to end by the stop of the worker")
             self._task_died()
             return True
         if self.started is None:
@@ -329,10 +325,7 @@ class RayRun:
         if self.shutdown.is_set() and self.cancelled_at is not None:
             # Our own cancel, as the worker stops, can end the task's stream before it
             # yields its result: that is the hand-back, not a death.
-            log.info("%s: Ray task ended by the stop of the worker", self.label)
-            self._finish_here(self._shutdown_reason(), retryable=True)
-            self.ended = "shut down"
-            return True
+            return self._handed_back("ended by the stop of the worker")
         self.error = "the Ray task ended without a result"
         self._task_died()
         return True
@@ -342,9 +335,7 @@ class RayRun:
             self.error = describe_ray_error(err)
             self._task_died()
         elif self.shutdown.is_set():
-            log.info("%s: Ray task cancelled (the worker is stopping)", self.label)
-            self._finish_here(self._shutdown_reason(), retryable=True)
-            self.ended = "shut down"
+            return self._handed_back("cancelled (the worker is stopping)")
         else:
             log.info("%s: Ray task cancelled (%s)", self.label, self.cancel_reason)
             self.ended = "stale"
@@ -357,6 +348,14 @@ class RayRun:
             where = f" on node {node} (pid {self.started.pid})"
         log.warning("%s: Ray task failed%s: %s", self.label, where, self.error)
         self._finish_here(f"Ray task failed{where}: {self.error}", retryable=True)
+
+    def _handed_back(self, how: str) -> bool:
+        """The task ended because the worker stops: the attempt is finished failed-retryable,
+        so that the backend queues the run again at once. True: the task has ended."""
+        log.info("%s: Ray task %s", self.label, how)
+        self._finish_here(self._shutdown_reason(), retryable=True)
+        self.ended = "shut down"
+        return True
 
     def _shutdown_reason(self) -> str:
         return f"worker {self.api.worker_id} shut down before the run finished"
