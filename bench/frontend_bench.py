@@ -33,7 +33,6 @@ import math
 import os
 import random
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -43,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import httpx
-from machine import cpu_model, log
+from machine import cpu_model, free_port, log, percentile
 from playwright.sync_api import Browser, Page, sync_playwright
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,22 +59,6 @@ REPORT_BATCH = 2500  # points per worker report (under the 1 MB body limit)
 # 7,000 values/s on SQLite here (see docs/benchmarks.md), so 7 series of 200,000 points would
 # take minutes.
 CHART_SERIES = ("reward", "env_steps", "wall_s")
-
-
-def percentile(values: list[float], q: float) -> float:
-    ordered = sorted(values)
-    if not ordered:
-        return math.nan
-    k = (len(ordered) - 1) * q
-    lo, hi = math.floor(k), math.ceil(k)
-    return ordered[lo] + (ordered[hi] - ordered[lo]) * (k - lo)
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port: int = probe.getsockname()[1]
-        return port
 
 
 class Server:

@@ -21,8 +21,7 @@ from pathlib import Path
 
 import httpx
 from frontend_bench import ADMIN, CHROMIUM, CHROMIUM_ARGS, DIST, ROOT, USER_HEADERS, WORKER
-from frontend_bench import free_port as pick_port
-from machine import log
+from machine import free_port, log
 from playwright.sync_api import sync_playwright
 
 BUDGET = {
@@ -43,7 +42,7 @@ def main() -> int:
     args = parser.parse_args()
     if not DIST.exists():
         raise SystemExit("frontend/dist is not built: make frontend")
-    port = pick_port()
+    port = free_port()
     url = f"http://127.0.0.1:{port}"
     with tempfile.TemporaryDirectory() as folder:
         env = {

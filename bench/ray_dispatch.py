@@ -29,7 +29,6 @@ import re
 import secrets
 import shutil
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -39,7 +38,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import httpx
-from machine import cpu_times, log, machine, version
+from machine import cpu_times, free_port, log, machine, version
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -56,13 +55,6 @@ SHORT: dict[str, Any] = {
     "checkpoint_every": 10,
 }
 GOAL_DISPATCH_S = 2.0
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port: int = probe.getsockname()[1]
-        return port
 
 
 class Started:

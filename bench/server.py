@@ -32,7 +32,6 @@ import json
 import os
 import random
 import secrets
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -46,7 +45,7 @@ from typing import Any
 
 import httpx
 import psycopg
-from machine import log, machine
+from machine import cpu_times, free_port, log, machine, others_share, percentile, rss_mb
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.protocol import State
 
@@ -63,53 +62,15 @@ GOAL_RSS_MB = 500.0
 
 
 # ------------------------------------------------------------------------------ processes
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port: int = probe.getsockname()[1]
-        return port
-
-
-def rss_mb(pid: int) -> tuple[float, float]:
-    """(current, peak) resident memory of ``pid`` in MB, from /proc."""
-    values = {}
-    with open(f"/proc/{pid}/status", encoding="utf-8") as status:
-        for line in status:
-            key, _, rest = line.partition(":")
-            if key in ("VmRSS", "VmHWM"):
-                values[key] = int(rest.split()[0]) / 1024
-    return values["VmRSS"], values["VmHWM"]
-
-
-def process_cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat", encoding="utf-8") as stat:
-        fields = stat.read().rpartition(")")[2].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 class CpuWatch:
     """The share of all CPUs used by processes other than this one and the backend."""
 
     def __init__(self, backend_pid: int) -> None:
-        self.backend_pid = backend_pid
-        self.start = self._read()
-
-    def _read(self) -> tuple[float, float, float]:
-        with open("/proc/stat", encoding="utf-8") as f:
-            fields = [float(x) for x in f.readline().split()[1:9]]
-        user, nice, system, idle, iowait, irq, softirq, steal = fields
-        tick = float(os.sysconf("SC_CLK_TCK"))
-        busy = (user + nice + system + irq + softirq + steal) / tick
-        own = os.times()
-        mine = own.user + own.system + process_cpu_s(self.backend_pid)
-        return busy, busy + (idle + iowait) / tick, mine
+        self.mine = (backend_pid,)
+        self.start = cpu_times(self.mine)
 
     def others(self) -> float:
-        end = self._read()
-        total = end[1] - self.start[1]
-        if total <= 0:
-            return 0.0
-        return max(0.0, ((end[0] - self.start[0]) - (end[2] - self.start[2])) / total)
+        return others_share(self.start, self.mine) or 0.0
 
 
 class Backend:
@@ -183,14 +144,6 @@ def postgres_schema() -> Iterator[str]:
 
 
 # ------------------------------------------------------------------------------ helpers
-def percentile(values: list[float], q: float) -> float:
-    ordered = sorted(values)
-    if not ordered:
-        return float("nan")
-    index = min(len(ordered) - 1, max(0, round(q / 100 * (len(ordered) - 1))))
-    return ordered[index]
-
-
 def admin() -> dict[str, str]:
     return {"Authorization": f"Bearer {ADMIN_TOKEN}"}
 
@@ -280,8 +233,8 @@ def ingest(
         "points": points,
         "seconds": wall,
         "points_per_s": points / wall,
-        "request_ms_p50": percentile(latencies, 50) * 1e3,
-        "request_ms_p95": percentile(latencies, 95) * 1e3,
+        "request_ms_p50": percentile(latencies, 0.5) * 1e3,
+        "request_ms_p95": percentile(latencies, 0.95) * 1e3,
         "others_cpu": others,
         "filled_directly": filled,
     }
@@ -349,10 +302,10 @@ def query(backend: Backend, run_ids: list[int], rounds: int) -> dict[str, Any]:
     return {
         "runs": len(run_ids),
         "points_per_series_returned": returned,
-        "one_run_ms_p50": percentile(single, 50) * 1e3,
-        "one_run_ms_p95": percentile(single, 95) * 1e3,
-        "all_runs_ms_p50": percentile(together, 50) * 1e3,
-        "all_runs_ms_p95": percentile(together, 95) * 1e3,
+        "one_run_ms_p50": percentile(single, 0.5) * 1e3,
+        "one_run_ms_p95": percentile(single, 0.95) * 1e3,
+        "all_runs_ms_p50": percentile(together, 0.5) * 1e3,
+        "all_runs_ms_p95": percentile(together, 0.95) * 1e3,
         "others_cpu": watch.others(),
     }
 
@@ -444,8 +397,8 @@ async def live(
         "expected_deliveries": viewers * reports if read else 0,
         "dropped": dropped,
         "still_open": still_open,
-        "latency_ms_p50": percentile(received, 50) * 1e3 if received else None,
-        "latency_ms_p95": percentile(received, 95) * 1e3 if received else None,
+        "latency_ms_p50": percentile(received, 0.5) * 1e3 if received else None,
+        "latency_ms_p95": percentile(received, 0.95) * 1e3 if received else None,
         "latency_ms_max": max(received) * 1e3 if received else None,
         "rss_mb_before": rss_before,
         "rss_mb_held": rss_held,
@@ -513,8 +466,8 @@ def sync_cost(folder: Path, transactions: int) -> dict[str, dict[str, float]]:
         connection.close()
     return {
         setting: {
-            "report_txn_ms": percentile(t["report"], 50) * 1e3,
-            "tiny_txn_ms": percentile(t["tiny"], 50) * 1e3,
+            "report_txn_ms": percentile(t["report"], 0.5) * 1e3,
+            "tiny_txn_ms": percentile(t["tiny"], 0.5) * 1e3,
         }
         for setting, t in times.items()
     }
