@@ -354,11 +354,47 @@ def coverage(collected: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]
             "Not run yet (runs missing): "
             + ", ".join(missing)
             + ". The same command with `--resume` and the default `--scenarios` and `--seeds` "
-            "trains only what is missing (`make reproduce` does it for results.md).\n"
+            "trains only what is missing (`make reproduce` does it for results.md)."
+            + _missing_cost(collected)
+            + "\n"
         )
     else:
         lines.append("Every cell of the grid is recorded.\n")
     return lines
+
+
+def _missing_cost(collected: dict[str, dict[str, list[dict[str, Any]]]]) -> str:
+    """What the grid's missing runs would take, at the pace of the recorded runs of the same
+    scenario and algorithm (``maddpg+local`` trains exactly as ``maddpg`` does)."""
+    total_s, unknown = 0.0, []
+    for scenario in SCENARIOS:
+        found = collected.get(scenario, {})
+        for method, (algo, _) in METHODS.items():
+            seeds = {r["spec"]["seed"] for r in found.get(method, [])}
+            short = len(set(PAPER_SEEDS) - seeds)
+            if not short:
+                continue
+            walls = [
+                r["train"]["wall_s"]
+                for m, (a, _) in METHODS.items()
+                if a == algo
+                for r in found.get(m, [])
+            ]
+            if walls:
+                total_s += short * sum(walls) / len(walls)
+            else:
+                unknown.append(f"{scenario} {method}")
+    text = ""
+    if total_s:
+        text += (
+            f" At the pace of the recorded runs of the same scenario and algorithm, they are "
+            f"about {total_s / 3600:.1f} core-hours of training (one core per run; a record's "
+            "`train.wall_s` is that of the machine that made it)"
+        )
+        text += f", besides {', '.join(unknown)}, with no record to go by." if unknown else "."
+    elif unknown:
+        text += f" No record to estimate their training time from: {', '.join(unknown)}."
+    return text
 
 
 def _command(args: argparse.Namespace) -> str:

@@ -9,7 +9,7 @@ import torch
 
 from swarmdeck.evaluate import evaluate
 from swarmdeck.records import Unit, block_means, grid
-from swarmdeck.reproduce import image_tag, main
+from swarmdeck.reproduce import coverage, image_tag, main
 from swarmdeck.scheduler import next_fitting, unit_bytes
 
 TINY = ["--episodes", "2", "--eval-episodes", "2", "--set", "max_steps=10"]
@@ -229,6 +229,34 @@ def test_runs_start_side_by_side_only_while_their_memory_fits() -> None:
     assert (
         unit_bytes(Unit("3a2o", "maddpg", 0, 2, 2, {"buffer_size": 1000})) < need["3a2o", "maddpg"]
     )
+
+
+def test_coverage_prices_the_missing_runs_by_the_recorded_ones() -> None:
+    def record(seed: int, wall_s: float) -> dict[str, object]:
+        return {"spec": {"seed": seed}, "train": {"wall_s": wall_s}}
+
+    every = {m: [record(s, 1.0) for s in range(5)] for m in ("maddpg", "cmd-maddpg")}
+    full = {"maddpg+local": [record(s, 1.0) for s in range(5)], **every}
+    collected = {
+        "3a2o": full,
+        "5a5o": full,
+        # 7a5o: MADDPG 2 of 5 at 1 h and 2 h, CMD-MADDPG 1 of 5 at 3 h, the ablation none.
+        "7a5o": {
+            "maddpg": [record(0, 3600.0), record(1, 7200.0)],
+            "cmd-maddpg": [record(0, 3 * 3600.0)],
+        },
+    }
+    text = "\n".join(coverage(collected))
+    assert "| 7a5o | 2 of 5 | 1 of 5 | 0 of 5 |" in text
+    # 3 MADDPG runs at 1.5 h, 4 CMD-MADDPG at 3 h, 5 ablation runs at MADDPG's 1.5 h = 24 h;
+    # 10a5o has no record of either algorithm.
+    assert "about 24.0 core-hours" in text
+    assert "besides 10a5o maddpg, 10a5o cmd-maddpg, 10a5o maddpg+local, with no record" in text
+
+    done = {s: full for s in ("3a2o", "5a5o", "7a5o", "10a5o")}
+    text = "\n".join(coverage(done))
+    assert "Every cell of the grid is recorded." in text
+    assert "core-hours" not in text
 
 
 def test_block_means() -> None:
