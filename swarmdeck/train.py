@@ -15,7 +15,7 @@ from typing import Any, Protocol
 import torch
 
 from swarmdeck.algos import LEARNERS, learner_config
-from swarmdeck.algos.common import exploration_std
+from swarmdeck.algos.common import exploration_std, ramp
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.env import make
 from swarmdeck.env.core import UAVSwarmEnv
@@ -158,6 +158,7 @@ def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str
     # ALGO LOGIC (loop): act, step, store, update; report every finished episode.
     while episodes < c.episodes and not reporter.should_stop():
         std = exploration_std(c.noise_start, c.noise_end, c.noise_decay, episodes / c.episodes)
+        learner.zone_penalty_scale = ramp(episodes / c.episodes, c.zone_penalty_ramp)
         actions = learner.act(obs, std)
         out = env.step(actions)
         learner.store(obs, actions, out)

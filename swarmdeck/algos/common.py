@@ -67,11 +67,17 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
 
 
+def ramp(progress: float, fraction: float) -> float:
+    """A weight rising linearly from 0 to 1 over the first ``fraction`` of the training's
+    progress [0, 1], then held at 1; always 1 when ``fraction`` is 0."""
+    if fraction <= 0:
+        return 1.0
+    return min(progress / fraction, 1.0)
+
+
 def exploration_std(start: float, end: float, decay_fraction: float, progress: float) -> float:
     """Linear schedule of the Gaussian exploration noise over the training's progress [0, 1]."""
-    if decay_fraction <= 0:
-        return end
-    return start + (end - start) * min(progress / decay_fraction, 1.0)
+    return start + (end - start) * ramp(progress, decay_fraction)
 
 
 class ReplayBuffer:

@@ -72,6 +72,15 @@ class MaddpgConfig:
         1e-3, "Penalty on the actor's squared pre-tanh outputs.", lo=0.0, hi=1.0
     )
     reward_mode: str = reward_mode_field("global")
+    zone_penalty_ramp: float = spec(
+        0.0,
+        "Fraction of the episodes over which the threat-collision and early-warning penalties "
+        "the learner is trained on rise linearly from 0 to the environment's values (a "
+        "curriculum: fly and capture first, then keep clear); 0: the full penalties from the "
+        "start. The reported reward and TEC are always the environment's.",
+        lo=0.0,
+        hi=1.0,
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")

@@ -50,6 +50,9 @@ class MADDPG:
         specs = self.replay_specs(config, env_config)
         self.buffer = ReplayBuffer(config.buffer_size, specs, self.device)
         self.updates = 0
+        self.zone_penalty_scale = 1.0
+        """The share of the zone penalties the updates train on (``zone_penalty_ramp``); the
+        training loop sets it from its progress."""
 
     # ----------------------------------------------------------- ALGO LOGIC: the actor
     def build_actor(self) -> nn.Module:
@@ -85,6 +88,8 @@ class MADDPG:
             "reward": (N,),
             "next_obs": (N, D),
             "terminated": (),
+            # The zone penalties' share of the reward, kept apart for the curriculum.
+            **({"zone_reward": (N,)} if config.zone_penalty_ramp > 0 else {}),
         }
 
     @classmethod
@@ -126,13 +131,32 @@ class MADDPG:
 
     def transition(self, obs: Tensor, actions: Tensor, out: StepOutput) -> dict[str, Tensor]:
         """One step's transitions as replay fields, each (B, ...)."""
-        return {
+        batch = {
             "obs": obs,
             "action": actions,
             "reward": out.reward,
             "next_obs": out.next_obs,
             "terminated": out.terminated.to(torch.float32),
         }
+        if self.config.zone_penalty_ramp > 0:
+            batch["zone_reward"] = self.zone_reward(out.reward_terms)
+        return batch
+
+    def zone_reward(self, terms: dict[str, Tensor]) -> Tensor:
+        """(B, N) the part of each UAV's reward that the threat-collision and early-warning
+        terms make, weighted local and global as the environment weights the whole reward."""
+        zone = terms["threat_collision"] + terms["early_warning"]
+        e = self.env_config
+        return e.local_reward_weight * zone + e.global_reward_weight * zone.mean(1, keepdim=True)
+
+    def training_reward(self, batch: dict[str, Tensor]) -> Tensor:
+        """(b, N) the rewards the updates learn from: the stored ones, with the zone penalties
+        at ``zone_penalty_scale`` of their size while the curriculum ramps them up. Computed
+        when sampled, so every stored transition is read at the current scale."""
+        reward = batch["reward"]
+        if "zone_reward" in batch and self.zone_penalty_scale < 1.0:
+            reward = reward - (1.0 - self.zone_penalty_scale) * batch["zone_reward"]
+        return reward
 
     # --------------------------------------------------------------------- learning
     def update(self) -> dict[str, float]:
@@ -153,7 +177,7 @@ class MADDPG:
             )
             next_q = self.target_critic(next_in.expand(N, -1, -1))[..., 0]  # (N, b)
             alive = 1.0 - batch["terminated"]
-            y = batch["reward"].T + c.gamma * alive * next_q
+            y = self.training_reward(batch).T + c.gamma * alive * next_q
 
         extra = self.critic_extra(batch, nxt=False)
         taken = batch["action"].reshape(b, -1)

@@ -64,3 +64,45 @@ def test_replay_bytes_is_what_the_replay_allocates(algo: str) -> None:
     learner = LEARNERS[algo](config, env_config)
     allocated = sum(t.nbytes for t in learner.buffer.data.values())
     assert LEARNERS[algo].replay_bytes(config, env_config) == allocated
+
+
+@pytest.mark.parametrize(
+    ("algo", "reward_mode"),
+    [("maddpg", "global"), ("maddpg", "global+local"), ("cmd-maddpg", "global+local")],
+)
+def test_the_zone_curriculum_scales_exactly_the_zone_penalties(algo: str, reward_mode: str) -> None:
+    # A wide warning ring, so that the zone terms are not all zero in a few steps.
+    env_fields = {"warning_margin": 0.4, "threat_penalty": 2.0, "warning_penalty": 0.3}
+    config = CONFIGS[algo](
+        n_envs=8, buffer_size=1000, batch_size=64, hidden=16, reward_mode=reward_mode
+    )
+    ramped = CONFIGS[algo](**{**config.__dict__, "zone_penalty_ramp": 0.5})
+    weights = config.env_overrides()
+    full = make("5a5o", n_envs=8, seed=5, **env_fields, **weights)
+    penalty_free = {**env_fields, "threat_penalty": 0.0, "warning_penalty": 0.0}
+    free = make("5a5o", n_envs=8, seed=5, **penalty_free, **weights)
+    learner = LEARNERS[algo](ramped, full.config, seed=5)
+    plain = LEARNERS[algo](config, full.config, seed=5)
+    assert "zone_reward" in learner.buffer.data
+    assert "zone_reward" not in plain.buffer.data  # off: the replay's layout is unchanged
+    learner.begin(8)
+    obs, zone_seen = full.obs, 0.0
+    for _ in range(12):
+        actions = learner.act(obs, 0.5)
+        out, out_free = full.step(actions), free.step(actions)
+        # The zone part is what the penalties add to the reward, under either reward mode.
+        zone = learner.zone_reward(out.reward_terms)
+        torch.testing.assert_close(out.reward - zone, out_free.reward, rtol=0, atol=1e-5)
+        zone_seen += float(zone.abs().sum())
+        learner.store(obs, actions, out)
+        obs = out.obs
+    assert zone_seen > 0
+
+    batch = learner.buffer.sample(64, torch.Generator().manual_seed(0))
+    for scale in (0.0, 0.25, 1.0):
+        learner.zone_penalty_scale = scale
+        expected = batch["reward"] - (1 - scale) * batch["zone_reward"]
+        torch.testing.assert_close(learner.training_reward(batch), expected)
+    plain.zone_penalty_scale = 0.0  # without the ramp's replay field the reward is as stored
+    del batch["zone_reward"]
+    assert torch.equal(plain.training_reward(batch), batch["reward"])

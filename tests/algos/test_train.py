@@ -107,20 +107,41 @@ def test_smoke_run_through_the_command_line(
     assert config["env_config"]["max_steps"] == 20
 
 
-@pytest.mark.parametrize("algo", sorted(LEARNERS))
-def test_resumed_run_equals_an_uninterrupted_one(algo: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("algo", "extra"),
+    [*((algo, {}) for algo in sorted(LEARNERS)), ("maddpg", {"zone_penalty_ramp": 0.5})],
+)
+def test_resumed_run_equals_an_uninterrupted_one(
+    algo: str, extra: dict[str, Any], tmp_path: Path
+) -> None:
     whole = Recorder()
-    train(tiny(algo, tmp_path / "whole", episodes=32), whole)
+    train(tiny(algo, tmp_path / "whole", episodes=32, **extra), whole)
     first = Recorder(stop_after=16)  # interrupted after 16 episodes (a checkpoint is at 16)
-    train(tiny(algo, tmp_path / "split", episodes=32), first)
+    train(tiny(algo, tmp_path / "split", episodes=32, **extra), first)
     assert len(first.episodes) == 16
     rest = Recorder(first_index=16)
-    train(tiny(algo, tmp_path / "split", episodes=32), rest, resume=True)
+    train(tiny(algo, tmp_path / "split", episodes=32, **extra), rest, resume=True)
     split = first.episodes + rest.episodes
     keys = ["reward", "tec", "capture_rate", "efficiency", "path_length", "critic_loss"]
     assert len(split) == len(whole.episodes) == 32
     for a, b in zip(whole.episodes, split, strict=True):
         assert [a.get(k) for k in keys] == pytest.approx([b.get(k) for k in keys], rel=1e-5)
+
+
+def test_the_zone_curriculum_changes_what_the_critics_learn(tmp_path: Path) -> None:
+    # The same seed and so the same first experience (the first 8 episodes, one per env, end
+    # before the first update); with the ramp the updates see smaller zone penalties, so the
+    # losses part. The reported reward is the environment's either way.
+    runs = {}
+    for ramp in (0.0, 1.0):
+        recorder = Recorder()
+        spec = tiny("maddpg", tmp_path / str(ramp), zone_penalty_ramp=ramp, warmup_transitions=200)
+        train(spec, recorder)
+        runs[ramp] = recorder.episodes
+    assert [e["reward"] for e in runs[0.0][:8]] == [e["reward"] for e in runs[1.0][:8]]
+    losses = [[e.get("critic_loss") for e in runs[r]] for r in (0.0, 1.0)]
+    assert losses[0][-1] is not None
+    assert losses[0] != losses[1]
 
 
 def test_a_resumed_command_line_run_writes_each_episode_once(tmp_path: Path) -> None:
