@@ -1,5 +1,7 @@
 """MADDPG's update: the actors' path through the critics equals the textbook one."""
 
+from typing import Any
+
 import pytest
 import torch
 
@@ -72,14 +74,18 @@ def test_replay_bytes_is_what_the_replay_allocates(algo: str) -> None:
 )
 def test_the_zone_curriculum_scales_exactly_the_zone_penalties(algo: str, reward_mode: str) -> None:
     # A wide warning ring, so that the zone terms are not all zero in a few steps.
-    env_fields = {"warning_margin": 0.4, "threat_penalty": 2.0, "warning_penalty": 0.3}
+    env_fields: dict[str, Any] = {
+        "warning_margin": 0.4,
+        "threat_penalty": 2.0,
+        "warning_penalty": 0.3,
+    }
     config = CONFIGS[algo](
         n_envs=8, buffer_size=1000, batch_size=64, hidden=16, reward_mode=reward_mode
     )
     ramped = CONFIGS[algo](**{**config.__dict__, "zone_penalty_ramp": 0.5})
     weights = config.env_overrides()
     full = make("5a5o", n_envs=8, seed=5, **env_fields, **weights)
-    penalty_free = {**env_fields, "threat_penalty": 0.0, "warning_penalty": 0.0}
+    penalty_free: dict[str, Any] = {**env_fields, "threat_penalty": 0.0, "warning_penalty": 0.0}
     free = make("5a5o", n_envs=8, seed=5, **penalty_free, **weights)
     learner = LEARNERS[algo](ramped, full.config, seed=5)
     plain = LEARNERS[algo](config, full.config, seed=5)
