@@ -16,6 +16,7 @@ import json
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -156,11 +157,15 @@ class BodyLimit:
 
 
 class FailureLimiter:
-    """At most ``limit`` failed token checks per client address in ``window_s`` seconds."""
+    """At most ``limit`` failed token checks per client address in ``window_s`` seconds.
+    ``clock`` gives the time in seconds (tests hold it still)."""
 
-    def __init__(self, limit: int = 30, window_s: float = 60.0) -> None:
+    def __init__(
+        self, limit: int = 30, window_s: float = 60.0, clock: Callable[[], float] = time.monotonic
+    ) -> None:
         self.limit = limit
         self.window_s = window_s
+        self.clock = clock
         self._failures: dict[str, deque[float]] = {}
         self._lock = threading.Lock()
 
@@ -172,7 +177,7 @@ class FailureLimiter:
 
     def blocked(self, client: str) -> float:
         """Seconds until ``client`` may try again (0: not blocked)."""
-        now = time.monotonic()
+        now = self.clock()
         with self._lock:
             times = self._recent(client, now)
             if len(times) < self.limit:
@@ -180,7 +185,7 @@ class FailureLimiter:
             return max(times[0] + self.window_s - now, 0.1)
 
     def fail(self, client: str) -> None:
-        now = time.monotonic()
+        now = self.clock()
         with self._lock:
             self._recent(client, now).append(now)
             if len(self._failures) > 10_000:  # forget the quietest clients; memory stays bounded

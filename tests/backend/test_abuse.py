@@ -154,14 +154,28 @@ def test_ten_thousand_guessed_share_tokens_never_hit_and_are_rate_limited(
 ) -> None:
     kept = experiment(client)
     client.post(f"/api/experiments/{kept['id']}/share", headers=USER)
+    # The limiter's clock stands still, so that the guesses all fall in one window however
+    # long a loaded machine takes to send them.
+    now = [1000.0]
+    limiter = client.app.state.ctx.limiter  # type: ignore[attr-defined]
+    limiter.clock = lambda: now[0]
+
+    def guess() -> int:
+        header = {"Authorization": f"Bearer {secrets.token_urlsafe(32)}"}
+        code: int = client.get(f"/api/experiments/{kept['id']}", headers=header).status_code
+        return code
+
     codes: dict[int, int] = {}
     for _ in range(10_000):
-        guess = {"Authorization": f"Bearer {secrets.token_urlsafe(32)}"}
-        code = client.get(f"/api/experiments/{kept['id']}", headers=guess).status_code
+        code = guess()
         codes[code] = codes.get(code, 0) + 1
     assert set(codes) == {401, 429}
-    assert codes[401] <= 30  # the limit per address per minute; the rest were refused unread
+    assert codes[401] == limiter.limit == 30  # per address per minute; the rest refused unread
     assert client.get(f"/s/{secrets.token_urlsafe(32)}").status_code == 429
+    now[0] += 59.0
+    assert guess() == 429  # still inside the minute
+    now[0] += 1.5
+    assert guess() == 401  # a minute on, guesses are read (and refused) again
 
 
 def test_too_many_live_connections_per_token_are_refused(client: TestClient) -> None:
