@@ -21,7 +21,7 @@ def _overrides(pairs: list[str], algo: str) -> dict[str, Any]:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from swarmdeck.train import FileReporter, TrainSpec, train
+    from swarmdeck.train import FileReporter, TrainSpec, stop_on_interrupt, train
 
     overrides = _overrides(args.set, args.algo)
     if args.episodes is not None:
@@ -32,6 +32,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         overrides=overrides,
         out=Path(args.out),
+        checkpoint_on_stop=True,
     )
     from swarmdeck.algos import learner_config
     from swarmdeck.env.config import scenario_config
@@ -40,10 +41,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     scenario_config(spec.scenario, **{**env_overrides, **config.env_overrides()})  # validate
     reporter = FileReporter(spec.out, config.episodes, quiet=args.quiet)
     try:
-        summary = train(spec, reporter, resume=args.resume)
+        with stop_on_interrupt(reporter, "swarmdeck train"):
+            summary = train(spec, reporter, resume=args.resume)
     finally:
         reporter.close()
     print(json.dumps(summary))
+    if summary["episodes"] < config.episodes:
+        print(
+            f"swarmdeck train: stopped after {summary['episodes']:,} of {config.episodes:,} "
+            f"episodes; `--resume` with the same arguments continues from {spec.out}",
+            file=sys.stderr,
+        )
+        return 130
     return 0
 
 

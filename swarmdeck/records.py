@@ -3,15 +3,19 @@ stand for.
 
 A *unit* is one run of the grid (scenario, method, seed, budget, settings). A finished unit
 leaves a *record*: one JSON file (``<records>/<scenario>/<method>/seed<k>.json``) with its
-spec, its evaluation, its training curves and one recorded episode. Records are small enough
-to commit, and a unit whose record stands for it is never trained again. The spec holds the
-run's configs with every default filled in, so a record made before a default changed stands
-for nothing: ``collect`` reports it as stale and leaves it out. ``swarmdeck.reproduce`` trains
-the units and writes the report from the records; ``swarmdeck.scheduler`` runs units side by
-side.
+spec, its evaluation, its training curves, one recorded episode and the machine it ran on.
+Records are small enough to commit, and a unit whose record stands for it is never trained
+again. The classical planner's evaluations beside the grid are recorded likewise
+(``PlannerUnit``), so that a report's latencies each come from where they were measured. The
+spec holds the run's configs with every default filled in, so a record made before a default
+changed stands for nothing: ``collect`` reports it as stale and leaves it out.
+``swarmdeck.reproduce`` trains the units and writes the report from the records;
+``swarmdeck.scheduler`` runs units side by side.
 """
 
 import json
+import os
+import platform
 import sys
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
@@ -19,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmdeck.algos import learner_config
-from swarmdeck.algos.configs import MaddpgConfig
+from swarmdeck.algos.configs import ClassicalConfig, MaddpgConfig
 from swarmdeck.env.config import SCENARIOS, EnvConfig, scenario_config
 
 # Learned methods: name -> (algorithm, overrides). "maddpg+local" is the reward ablation:
@@ -36,6 +40,11 @@ CURVE_BLOCK = 100
 RECORD_VERSION = 2
 #: The paper's grid: every scenario and method over these seeds (the default of --seeds).
 PAPER_SEEDS = (0, 1, 2, 3, 4)
+#: The classical planner's rows: name -> whether it plans with full information.
+PLANNERS: dict[str, bool] = {
+    "classical (full information)": True,
+    "classical (incomplete information)": False,
+}
 #: The paper's budget (Table 1): training episodes per run; and our evaluation episodes.
 TABLE1_EPISODES = 20_000
 EVAL_EPISODES = 200
@@ -89,7 +98,7 @@ class Unit:
         return records / self.scenario / self.method / f"seed{self.seed}.json"
 
 
-def stands_for(recorded: dict[str, Any], unit: Unit) -> bool:
+def stands_for(recorded: dict[str, Any], unit: "Unit | PlannerUnit") -> bool:
     """Whether a record's spec stands for ``unit``: the same unit, and every config field the
     record names at the value the unit resolves it to now. A field added since the record was
     made is not held against it: a new field's default keeps the earlier behaviour (the rule
@@ -114,6 +123,45 @@ def is_current(spec: dict[str, Any]) -> bool:
         return False
 
 
+@dataclass
+class PlannerUnit:
+    """One evaluation of the classical planner beside a grid's seed: nothing is trained, but
+    the evaluation is recorded once, with the machine that made it, as a learner's is; so a
+    report's decision latencies each come from where they were measured, and writing a
+    report again evaluates only what has no record."""
+
+    scenario: str
+    name: str  # a key of PLANNERS
+    seed: int
+    eval_episodes: int
+    overrides: dict[str, Any] = field(default_factory=dict)  # environment fields only
+
+    def configs(self) -> dict[str, Any]:
+        planner = ClassicalConfig(full_information=PLANNERS[self.name])
+        env = scenario_config(self.scenario, **self.overrides)
+        return {"planner": asdict(planner), "env": asdict(env)}
+
+    def spec(self) -> dict[str, Any]:
+        return {"version": RECORD_VERSION, **asdict(self), "configs": self.configs()}
+
+    def record_path(self, records: Path) -> Path:
+        folder = "classical-full" if PLANNERS[self.name] else "classical-incomplete"
+        return records / self.scenario / folder / f"seed{self.seed}.json"
+
+
+def machine() -> str:
+    """The CPU a record's timings were measured on (its model name) and its core count."""
+    name = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    except OSError:  # not Linux
+        pass
+    return f"{name}, {os.cpu_count()} cores"
+
+
 def grid(
     scenarios: list[str],
     seeds: list[int],
@@ -133,7 +181,7 @@ def grid(
     ]
 
 
-def load_record(path: Path, unit: Unit) -> dict[str, Any] | None:
+def load_record(path: Path, unit: "Unit | PlannerUnit") -> dict[str, Any] | None:
     """The run's record if there is one that stands for it, else None."""
     if not path.exists():
         return None
@@ -160,7 +208,7 @@ def rounded(value: Any, digits: int = 4) -> Any:
     return value
 
 
-def write_record(unit: Unit, record: dict[str, Any], records: Path) -> Path:
+def write_record(unit: "Unit | PlannerUnit", record: dict[str, Any], records: Path) -> Path:
     """Write a finished unit's record (atomically: a reader never sees half of one); the
     spec stays exact (a rounded override would never match again), the rest is rounded."""
     path = unit.record_path(records)

@@ -32,12 +32,15 @@ from swarmdeck.records import (
     EVAL_EPISODES,
     METHODS,
     PAPER_SEEDS,
+    PLANNERS,
     TABLE1_EPISODES,
+    PlannerUnit,
     Unit,
     block_means,
     collect,
     grid,
     load_record,
+    machine,
     write_record,
 )
 from swarmdeck.scheduler import run_units
@@ -71,10 +74,21 @@ def record_trajectory(
     return record_episode(env, lambda e: learner.act(e.obs))
 
 
+class RunStoppedError(Exception):
+    """A run was stopped (Ctrl-C, SIGTERM) before its budget; its checkpoint is written."""
+
+
 def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -> Path:
     """Train (or resume) one run, evaluate it, and write its record; returns the record's
     path. Runs in a worker process when ``--jobs`` > 1."""
-    from swarmdeck.train import CHECKPOINT, FileReporter, TrainSpec, drop_replay, train
+    from swarmdeck.train import (
+        CHECKPOINT,
+        FileReporter,
+        TrainSpec,
+        drop_replay,
+        stop_on_interrupt,
+        train,
+    )
 
     algo, extra = METHODS[unit.method]
     folder = unit.folder(out)
@@ -86,12 +100,18 @@ def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -
         seed=unit.seed,
         overrides={**unit.overrides, **extra, "episodes": unit.episodes},
         out=folder,
+        checkpoint_on_stop=True,
     )
     reporter = FileReporter(folder, unit.episodes, quiet=True)
     try:
-        summary = train(spec, reporter, resume=resume)
+        with stop_on_interrupt(reporter, f"reproduce: {name}"):
+            summary = train(spec, reporter, resume=resume)
     finally:
         reporter.close()
+    if summary["episodes"] < unit.episodes:
+        raise RunStoppedError(
+            f"{name}: stopped after {summary['episodes']:,} episodes, in {folder}"
+        )
     lines = [json.loads(line) for line in (folder / "metrics.jsonl").open()]
     report = evaluate(unit.eval_episodes, checkpoint=folder, seed=10_000 + unit.seed)
     record = {
@@ -108,6 +128,7 @@ def run_unit(unit: Unit, out: Path, records: Path, resume: bool, command: str) -
             },
         },
         "trajectory": record_trajectory(unit.scenario, unit.overrides, folder),
+        "machine": machine(),
     }
     path = write_record(unit, record, records)
     drop_replay(folder / CHECKPOINT)  # recorded: the replay is no longer needed
@@ -128,31 +149,61 @@ def tabulate(
     by_method: dict[str, list[dict[str, Any]]],
     eval_episodes: int,
     overrides: dict[str, Any],
+    records: Path,
 ) -> dict[str, Any]:
-    """The rows of one scenario's table; the classical planner is evaluated here, on the
-    evaluation seeds of every recorded learner run."""
+    """The rows of one scenario's table. The classical planner's come from its records on the
+    evaluation seeds of every recorded learner run; a seed without one is evaluated here and
+    recorded."""
     rows: dict[str, Any] = {}
     for method, recs in by_method.items():
         reports = [r["eval"] for r in recs]
         rows[method] = {m: _mean_over_seeds(reports, m) for m in COLUMNS}
         rows[method]["train_wall_s"] = interval([r["train"]["wall_s"] for r in recs])
+        rows[method]["machines"] = _machines(recs)
     seeds = sorted({r["spec"]["seed"] for recs in by_method.values() for r in recs})
     env_overrides = {k: v for k, v in overrides.items() if k in EnvConfig.__dataclass_fields__}
-    for full in (True, False):
-        reports = [
-            evaluate(
-                eval_episodes,
-                algo="classical",
-                scenario=scenario,
-                seed=10_000 + seed,
-                overrides={**env_overrides, "full_information": full},
-            )
+    for name in PLANNERS:
+        found = [
+            planner_record(PlannerUnit(scenario, name, seed, eval_episodes, env_overrides), records)
             for seed in seeds
         ]
-        name = "classical (full information)" if full else "classical (incomplete information)"
-        rows[name] = {m: _mean_over_seeds(reports, m) for m in COLUMNS}
+        rows[name] = {m: _mean_over_seeds([r["eval"] for r in found], m) for m in COLUMNS}
         rows[name]["train_wall_s"] = {"mean": 0.0, "ci95": 0.0, "n": len(seeds)}
+        rows[name]["machines"] = _machines(found)
     return rows
+
+
+def _machines(found: list[dict[str, Any]]) -> dict[str, int]:
+    """How many of the records were made on each machine ("" for a record that does not name
+    its machine: made before records did)."""
+    counts: dict[str, int] = {}
+    for record in found:
+        counts[record.get("machine", "")] = counts.get(record.get("machine", ""), 0) + 1
+    return counts
+
+
+def planner_record(unit: PlannerUnit, records: Path) -> dict[str, Any]:
+    """The classical planner's record for ``unit``: the one there is if it stands for the
+    unit, else a fresh evaluation, written (one seed's evaluation seed as a learner's)."""
+    path = unit.record_path(records)
+    found = load_record(path, unit)
+    if found is not None:
+        return found
+    report = evaluate(
+        unit.eval_episodes,
+        algo="classical",
+        scenario=unit.scenario,
+        seed=10_000 + unit.seed,
+        overrides={**unit.overrides, "full_information": PLANNERS[unit.name]},
+    )
+    record = {
+        "spec": unit.spec(),
+        "finished": datetime.now(UTC).isoformat(timespec="seconds"),
+        "machine": machine(),
+        "eval": report,
+    }
+    write_record(unit, record, records)
+    return record
 
 
 def image_tag(scenario: str, report: Path) -> str:
@@ -299,9 +350,9 @@ def write_report(
         "ablation). Each is evaluated with its deterministic policy on fresh seeded episodes; "
         "each table cell is the mean over seeds of the per-seed means, ± the 95 % interval "
         "over seeds (none for one seed). The classical planner is evaluated on the same "
-        "evaluation seeds. Trajectory pictures: each method's lowest seed, from one initial "
-        "condition "
-        f"(env seed {TRAJECTORY_SEED}).",
+        "evaluation seeds, and its evaluations are recorded beside the learners' "
+        "(`classical-full/`, `classical-incomplete/`). Trajectory pictures: each method's "
+        f"lowest seed, from one initial condition (env seed {TRAJECTORY_SEED}).",
         "What we tried, and how we read these results: [experiments.md](experiments.md).",
     ]
     siblings = sorted(
@@ -310,16 +361,27 @@ def write_report(
     if siblings:
         lines.append("Other reports: " + ", ".join(f"[{n}]({n})" for n in siblings) + ".")
     lines.append("")
+    labels = machine_labels(results)
+    lines += [
+        "Each run's decision latency and training time were measured on the machine that made "
+        "its record (the tables' last column; ×k: k seeds):",
+        *(
+            f"- {label}: {name or 'not named (made before records named their machine)'}"
+            for name, label in labels.items()
+        ),
+        "",
+    ]
     lines += coverage(collected)
     for scenario, rows in results.items():
         lines += [
             f"## {scenario}\n",
             "| method | seeds | capture rate | TEC | UAV-UAV conflicts | efficiency | reward | "
-            "decision ms | train wall s |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "decision ms | train wall s | measured on |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for method, row in rows.items():
             cells = [format_interval(row[m]) for m in [*COLUMNS, "train_wall_s"]]
+            cells.append(", ".join(f"{labels[m]}×{k}" for m, k in sorted(row["machines"].items())))
             n = row["capture_rate"]["n"]
             lines.append(f"| {method} | {n} | " + " | ".join(cells) + " |")
         lines.append("")
@@ -327,6 +389,17 @@ def write_report(
         for image in images.get(scenario, []):
             lines.append(f"![{image.stem}](img/{image.name})\n")
     path.write_text("\n".join(lines))
+
+
+def machine_labels(results: dict[str, Any]) -> dict[str, str]:
+    """A short label (A, B, ...; "?" for records that name none) for each machine the
+    tables' records were made on, in the order of their names."""
+    names = sorted(
+        {m for rows in results.values() for row in rows.values() for m in row["machines"]}
+    )
+    named = [name for name in names if name]
+    labels = {name: chr(ord("A") + i) if i < 26 else f"M{i}" for i, name in enumerate(named)}
+    return {**labels, **({"": "?"} if "" in names else {})}
 
 
 def coverage(collected: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
@@ -338,7 +411,7 @@ def coverage(collected: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]
         "| scenario | " + " | ".join(METHODS) + " |",
         "|---|" + "---|" * len(METHODS),
     ]
-    missing = []
+    missing: list[tuple[str, str, int]] = []  # (scenario, method, seeds short)
     for scenario in SCENARIOS:
         cells = []
         for method in METHODS:
@@ -346,16 +419,16 @@ def coverage(collected: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]
             done = len(seeds & set(PAPER_SEEDS))
             cells.append(f"{done} of {len(PAPER_SEEDS)}")
             if done < len(PAPER_SEEDS):
-                missing.append(f"{scenario} {method} ({len(PAPER_SEEDS) - done})")
+                missing.append((scenario, method, len(PAPER_SEEDS) - done))
         lines.append(f"| {scenario} | " + " | ".join(cells) + " |")
     lines.append("")
     if missing:
         lines.append(
             "Not run yet (runs missing): "
-            + ", ".join(missing)
+            + ", ".join(f"{scenario} {method} ({short})" for scenario, method, short in missing)
             + ". The same command with `--resume` and the default `--scenarios` and `--seeds` "
             "trains only what is missing (`make reproduce` does it for results.md)."
-            + _missing_cost(collected)
+            + _missing_cost(collected, missing)
             + "\n"
         )
     else:
@@ -363,27 +436,25 @@ def coverage(collected: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]
     return lines
 
 
-def _missing_cost(collected: dict[str, dict[str, list[dict[str, Any]]]]) -> str:
-    """What the grid's missing runs would take, at the pace of the recorded runs of the same
+def _missing_cost(
+    collected: dict[str, dict[str, list[dict[str, Any]]]], missing: list[tuple[str, str, int]]
+) -> str:
+    """What the ``missing`` runs would take, at the pace of the recorded runs of the same
     scenario and algorithm (``maddpg+local`` trains exactly as ``maddpg`` does)."""
     total_s, unknown = 0.0, []
-    for scenario in SCENARIOS:
+    for scenario, method, short in missing:
+        algo = METHODS[method][0]
         found = collected.get(scenario, {})
-        for method, (algo, _) in METHODS.items():
-            seeds = {r["spec"]["seed"] for r in found.get(method, [])}
-            short = len(set(PAPER_SEEDS) - seeds)
-            if not short:
-                continue
-            walls = [
-                r["train"]["wall_s"]
-                for m, (a, _) in METHODS.items()
-                if a == algo
-                for r in found.get(m, [])
-            ]
-            if walls:
-                total_s += short * sum(walls) / len(walls)
-            else:
-                unknown.append(f"{scenario} {method}")
+        walls = [
+            r["train"]["wall_s"]
+            for m, (a, _) in METHODS.items()
+            if a == algo
+            for r in found.get(m, [])
+        ]
+        if walls:
+            total_s += short * sum(walls) / len(walls)
+        else:
+            unknown.append(f"{scenario} {method}")
     text = ""
     if total_s:
         text += (
@@ -475,13 +546,21 @@ def main(argv: list[str] | None = None) -> int:
         else [u for u in units if load_record(u.record_path(records), u) is None]
     )
     run = partial(run_unit, out=out, records=records, resume=args.resume, command=_command(args))
-    run_units(todo, run, args.jobs)
+    try:
+        run_units(todo, run, args.jobs)
+    except (KeyboardInterrupt, RunStoppedError) as stop:
+        print(
+            f"reproduce: stopped{f' ({stop})' if str(stop) else ''}; every run that was "
+            "training wrote a checkpoint, and the same command with --resume continues them",
+            file=sys.stderr,
+        )
+        return 130
     collected = collect(records, args.episodes, args.eval_episodes, overrides)
     images_dir = report.parent / "img"
     images_dir.mkdir(parents=True, exist_ok=True)
     results, images = {}, {}
     for scenario, by_method in collected.items():
-        results[scenario] = tabulate(scenario, by_method, args.eval_episodes, overrides)
+        results[scenario] = tabulate(scenario, by_method, args.eval_episodes, overrides, records)
         images[scenario] = plot_scenario(scenario, by_method, images_dir, report)
         images[scenario] += plot_trajectories(scenario, by_method, overrides, images_dir, report)
     write_report(results, collected, args, images, report, records)

@@ -6,10 +6,12 @@ what the machine has available: two 10a5o runs side by side were killed for memo
 """
 
 import math
+import os
+import signal
 import sys
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from multiprocessing import get_context
+from multiprocessing import active_children, get_context
 from pathlib import Path
 
 from swarmdeck.records import Unit
@@ -51,9 +53,12 @@ def next_fitting(pending: list[int], running: list[int], budget: float) -> int |
 
 
 def _worker_init() -> None:
-    """One torch thread per worker process: ``jobs`` runs share the cores."""
+    """One torch thread per worker process: ``jobs`` runs share the cores. A Ctrl-C at the
+    terminal is for a worker's run, which hears it (``stop_on_interrupt``): an idle worker
+    ignores it, where it would die and break the pool."""
     import torch
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     torch.set_num_threads(1)
 
 
@@ -81,14 +86,24 @@ def run_units(units: list[Unit], run: Callable[[Unit], Path], jobs: int) -> None
     ) as pool:
         pending = list(units)
         running: dict[Future[Path], int] = {}
-        while pending or running:
-            while len(running) < jobs:
-                i = next_fitting([need[id(u)] for u in pending], [*running.values()], budget)
-                if i is None:
-                    break
-                unit = pending.pop(i)
-                running[pool.submit(run, unit)] = need[id(unit)]
-            finished, _ = wait(running, return_when=FIRST_COMPLETED)
-            for future in finished:
-                del running[future]
-                future.result()
+        try:
+            while pending or running:
+                while len(running) < jobs:
+                    i = next_fitting([need[id(u)] for u in pending], [*running.values()], budget)
+                    if i is None:
+                        break
+                    unit = pending.pop(i)
+                    running[pool.submit(run, unit)] = need[id(unit)]
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    del running[future]
+                    future.result()
+        except BaseException:
+            # Ctrl-C, or a run that failed or was stopped: the others stop too, after their
+            # step and with a checkpoint (SIGTERM, as ``stop_on_interrupt`` hears it; a
+            # Ctrl-C at a terminal has reached them already, and twice is harmless), and
+            # leaving the pool waits until they have.
+            for child in active_children():
+                if child.pid:
+                    os.kill(child.pid, signal.SIGTERM)
+            raise

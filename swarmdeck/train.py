@@ -7,9 +7,14 @@ same calls to the backend. Nothing here knows about the server.
 """
 
 import json
+import signal
+import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from types import FrameType
 from typing import Any, Protocol
 
 import torch
@@ -53,6 +58,11 @@ class TrainSpec:
     overrides: dict[str, Any] = field(default_factory=dict)
     out: Path = Path("runs/latest")
     trajectory_every: int = 100
+    #: Write a checkpoint when the reporter stops the run early (Ctrl-C on the command
+    #: line), so that ``--resume`` loses nothing. The worker leaves it off: a cancelled run
+    #: is not resumed, a stopping worker's grace is 10 s where a large run's checkpoint
+    #: holds gigabytes of replay, and the backend resumes from the last periodic one.
+    checkpoint_on_stop: bool = False
 
 
 class FileReporter:
@@ -66,6 +76,7 @@ class FileReporter:
         self.quiet = quiet
         self.start = time.perf_counter()
         self.recent: list[dict[str, float]] = []
+        self.stop_requested = False
 
     def episode(self, index: int, metrics: dict[str, float]) -> None:
         self.metrics.write(json.dumps({"episode": index, **metrics}) + "\n")
@@ -90,7 +101,7 @@ class FileReporter:
         self.trajectories.flush()
 
     def should_stop(self) -> bool:
-        return False
+        return self.stop_requested
 
     def resumed(self, episode: int) -> None:
         """Drop the lines past the checkpoint, which the resumed run writes again, and a
@@ -114,6 +125,30 @@ class FileReporter:
         self.trajectories.close()
 
 
+@contextmanager
+def stop_on_interrupt(reporter: FileReporter, name: str) -> Iterator[None]:
+    """While inside, the first Ctrl-C (SIGINT) or SIGTERM asks the run to stop after its
+    current step, and a second Ctrl-C interrupts at once (KeyboardInterrupt). With
+    ``TrainSpec.checkpoint_on_stop`` the stopped run resumes exactly where it stopped."""
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        reporter.stop_requested = True
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        print(
+            f"\n{name}: stopping after this step and writing a checkpoint (--resume continues "
+            "from it); Ctrl-C again to quit at once",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def build(spec: TrainSpec) -> tuple[MADDPG, UAVSwarmEnv]:
     """The learner and the batched env of a run, from its spec (bad fields raise ValueError)."""
     config, env_overrides = learner_config(spec.algo, spec.overrides)
@@ -129,7 +164,8 @@ def build(spec: TrainSpec) -> tuple[MADDPG, UAVSwarmEnv]:
 
 
 def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str, Any]:
-    """Train to the episode budget (or until the reporter says stop); returns a summary."""
+    """Train to the episode budget (or until the reporter says stop: the summary's episodes
+    are then fewer than the budget); returns a summary."""
     learner, env = build(spec)
     c = learner.config
     spec.out.mkdir(parents=True, exist_ok=True)
@@ -151,6 +187,7 @@ def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str
         episodes, transitions, elapsed = load_checkpoint(spec.out / CHECKPOINT, learner, env)
         reporter.resumed(episodes)
     next_checkpoint = (episodes // c.checkpoint_every + 1) * c.checkpoint_every
+    last_checkpoint = (episodes, transitions)  # what the checkpoint on disk holds, if any
     recording: list[dict[str, Any]] | None = None
     started = time.perf_counter() - elapsed
     obs = env.obs
@@ -202,9 +239,18 @@ def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str
                     time.perf_counter() - started,
                 )
                 reporter.checkpoint(episodes, path)
+                last_checkpoint = (episodes, transitions)
                 next_checkpoint += c.checkpoint_every
         obs = out.obs
     wall = time.perf_counter() - started
+    if (
+        episodes < c.episodes
+        and spec.checkpoint_on_stop
+        and last_checkpoint != (episodes, transitions)
+    ):
+        # Mid-episode is fine: the envs' and the learner's whole state is in it.
+        path = save_checkpoint(spec.out / CHECKPOINT, learner, env, episodes, transitions, wall)
+        reporter.checkpoint(episodes, path)
     return {
         "episodes": episodes,
         "transitions": transitions,

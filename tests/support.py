@@ -103,3 +103,13 @@ def stop_group(process: "subprocess.Popen[Any]", timeout: float = 40.0) -> None:
     except subprocess.TimeoutExpired:
         os.killpg(process.pid, signal.SIGKILL)
         process.wait(timeout=timeout)
+
+
+def wait_for(condition: Any, timeout: float, what: str) -> None:
+    """Poll ``condition()`` every 0.2 s until it is true; fail naming ``what`` after
+    ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"not within {timeout} s: {what}")
+        time.sleep(0.2)

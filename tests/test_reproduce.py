@@ -1,16 +1,24 @@
 """`swarmdeck reproduce` on a tiny budget: the report's tables, verdicts and pictures, and the
 records that let a grid grow over several calls."""
 
+import contextlib
 import json
+import os
+import signal
+import subprocess
+import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
 
+from swarmdeck import reproduce
 from swarmdeck.evaluate import evaluate
-from swarmdeck.records import Unit, block_means, grid
+from swarmdeck.records import Unit, block_means, grid, machine
 from swarmdeck.reproduce import coverage, image_tag, main
 from swarmdeck.scheduler import next_fitting, unit_bytes
+from tests.support import wait_for
 
 TINY = ["--episodes", "2", "--eval-episodes", "2", "--set", "max_steps=10"]
 
@@ -177,11 +185,100 @@ def test_a_record_made_under_other_defaults_is_trained_again_and_left_out(
     assert str(path[0]) in err
 
 
+def test_the_planners_evaluations_are_recorded_once_with_their_machine(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "--methods", "maddpg")
+    assert main(args) == 0
+    records = tmp_path / "docs/data/results/3a2o"
+    full = {k: records / f"classical-full/seed{k}.json" for k in (0, 1)}
+    incomplete = json.loads((records / "classical-incomplete/seed0.json").read_text())
+    assert incomplete["spec"]["configs"]["planner"]["full_information"] is False
+    assert incomplete["spec"]["configs"]["env"]["max_steps"] == 10  # the --set, resolved
+    assert incomplete["eval"]["episodes"] == 2
+    assert incomplete["machine"] == machine()
+    assert json.loads(full[0].read_text())["spec"]["configs"]["planner"]["full_information"]
+    learner = json.loads((records / "maddpg/seed0.json").read_text())
+    assert learner["machine"] == machine()
+    report = tmp_path / "docs" / "results.md"
+    assert "- A: " + machine() in report.read_text()
+    assert _rows(report)["classical (full information)"][-1] == "A×2"
+
+    # Seed 0's full-information record as if measured elsewhere, seed 1's as if made under
+    # another default: the report reads the first as it stands and evaluates the second again.
+    moved = json.loads(full[0].read_text())
+    moved["machine"] = "Elsewhere CPU, 64 cores"
+    moved["eval"]["decision_ms"]["mean"] = 123.0
+    full[0].write_text(json.dumps(moved))
+    stale = json.loads(full[1].read_text())
+    stale["spec"]["configs"]["planner"]["repulsion_gain"] = 9.0
+    full[1].write_text(json.dumps(stale))
+    del learner["machine"]  # as made before records named their machine
+    (records / "maddpg/seed0.json").write_text(json.dumps(learner))
+    calls: list[dict[str, Any]] = []
+
+    def spied(*args: Any, **kwargs: Any) -> dict[str, Any]:
+        calls.append(kwargs)
+        return evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(reproduce, "evaluate", spied)
+    assert main([*args, "--report-only"]) == 0
+    assert [(c["seed"], c["overrides"]["full_information"]) for c in calls] == [(10_001, True)]
+    assert json.loads(full[1].read_text())["spec"]["configs"]["planner"]["repulsion_gain"] != 9.0
+    text = report.read_text()
+    assert "- A: " + machine() in text
+    assert "- B: Elsewhere CPU, 64 cores" in text
+    assert "- ?: not named" in text
+    rows = _rows(report)
+    assert rows["classical (full information)"][-1] == "A×1, B×1"
+    assert rows["maddpg"][-1] == "?×1, A×1"
+    # The mean of 123 ms and a planner's few ms: the record stands in the table as it is.
+    assert float(rows["classical (full information)"][6].split()[0]) > 60
+
+
 def test_jobs_train_runs_in_parallel_processes(tmp_path: Path) -> None:
     args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "--methods", "maddpg")
     assert main([*args, "--jobs", "2"]) == 0
     for seed in (0, 1):
         assert (tmp_path / f"docs/data/results/3a2o/maddpg/seed{seed}.json").exists()
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_a_stopped_grid_leaves_checkpoints_to_resume_and_no_record(
+    tmp_path: Path, jobs: str
+) -> None:
+    small = ["--set", "n_envs=8", "--set", "buffer_size=2000", "--set", "batch_size=32"]
+    small += ["--set", "warmup_transitions=64", "--set", "hidden=16"]
+    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "2", "--methods", "maddpg")
+    args[args.index("--episodes") + 1] = "100000"
+    command = [sys.executable, "-m", "swarmdeck.cli", "reproduce", *args, *small, "--jobs", jobs]
+    process = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    training = [tmp_path / f"runs/3a2o/maddpg/seed{k}/metrics.jsonl" for k in range(int(jobs))]
+    try:
+        wait_for(
+            lambda: all(m.exists() and m.stat().st_size > 0 for m in training),
+            timeout=180,
+            what=f"{jobs} run(s) training",
+        )
+        process.send_signal(signal.SIGINT)  # to the grid's process alone, not its workers
+        _, err = process.communicate(timeout=120)
+    finally:
+        with contextlib.suppress(ProcessLookupError):  # the workers too, if any are left
+            os.killpg(process.pid, signal.SIGKILL)
+    assert process.returncode == 130, err
+    assert "the same command with --resume continues them" in err
+    for metrics in training:
+        state = torch.load(metrics.parent / "checkpoint.pt", weights_only=True)
+        assert state["episodes"] == len(metrics.read_text().splitlines()) > 0
+    assert not (tmp_path / f"runs/3a2o/maddpg/seed{jobs}").exists()  # the next never started
+    assert not list((tmp_path / "docs/data/results").glob("*/*/seed*.json"))  # nothing recorded
 
 
 def test_two_reports_never_share_a_picture() -> None:

@@ -23,7 +23,7 @@ from swarmdeck.algos.common import (
 from swarmdeck.algos.configs import MaddpgConfig
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import StepOutput
-from swarmdeck.env.dynamics import obs_dim
+from swarmdeck.env.dynamics import obs_dim, weighted_reward
 
 
 class MADDPG:
@@ -146,8 +146,7 @@ class MADDPG:
         """(B, N) the part of each UAV's reward that the threat-collision and early-warning
         terms make, weighted local and global as the environment weights the whole reward."""
         zone = terms["threat_collision"] + terms["early_warning"]
-        e = self.env_config
-        return e.local_reward_weight * zone + e.global_reward_weight * zone.mean(1, keepdim=True)
+        return weighted_reward(zone, self.env_config, agent_dim=1)
 
     def training_reward(self, batch: dict[str, Tensor]) -> Tensor:
         """(b, N) the rewards the updates learn from: the stored ones, with the zone penalties

@@ -74,6 +74,14 @@ def obs_layout(config: EnvConfig) -> dict[str, slice]:
     return layout
 
 
+def weighted_reward(local: Tensor, config: EnvConfig, agent_dim: int) -> Tensor:
+    """Each UAV's reward from local terms laid out with the UAVs along ``agent_dim``:
+    ``local_reward_weight`` × its own plus ``global_reward_weight`` × the team's mean (§3.4).
+    Linear, so it also weighs any part of the terms (the learners' zone curriculum)."""
+    team = local.mean(agent_dim, keepdim=True)
+    return config.local_reward_weight * local + config.global_reward_weight * team
+
+
 def obs_dim(config: EnvConfig) -> int:
     """Length of one UAV's observation vector."""
     return max(int(part.stop) for part in obs_layout(config).values())
@@ -178,9 +186,7 @@ class StepKernel:
             "time": -c.time_penalty * running,
         }
         local = sum(terms.values(), torch.zeros_like(closed))  # (N, B)
-        reward = c.local_reward_weight * local + c.global_reward_weight * local.mean(
-            0, keepdim=True
-        )
+        reward = weighted_reward(local, c, agent_dim=0)
         truncated = (s["t"] == c.max_steps) & ~terminated
 
         s["ep_reward"] = s["ep_reward"] + local.sum(0)

@@ -2,6 +2,10 @@
 
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -11,6 +15,7 @@ import torch
 from swarmdeck.algos import LEARNERS
 from swarmdeck.cli import main
 from swarmdeck.train import TrainSpec, train
+from tests.support import wait_for
 
 TINY = [
     "--set",
@@ -126,6 +131,86 @@ def test_resumed_run_equals_an_uninterrupted_one(
     assert len(split) == len(whole.episodes) == 32
     for a, b in zip(whole.episodes, split, strict=True):
         assert [a.get(k) for k in keys] == pytest.approx([b.get(k) for k in keys], rel=1e-5)
+
+
+class StopsAfterSteps(Recorder):
+    """Asks to stop after a number of steps (the loop asks once per step), mid-episode."""
+
+    def __init__(self, steps: int) -> None:
+        super().__init__()
+        self.steps = steps
+
+    def should_stop(self) -> bool:
+        self.steps -= 1
+        return self.steps < 0
+
+
+@pytest.mark.parametrize("algo", sorted(LEARNERS))
+def test_a_run_stopped_mid_episode_resumes_exactly_from_its_stop_checkpoint(
+    algo: str, tmp_path: Path
+) -> None:
+    whole = Recorder()
+    train(tiny(algo, tmp_path / "whole", episodes=32), whole)
+    # 30 steps: the first 8 episodes (20 steps each, 8 envs) are done and checkpointed, the
+    # next 8 are 10 steps in.
+    first = StopsAfterSteps(30)
+    spec = tiny(algo, tmp_path / "split", episodes=32)
+    spec.checkpoint_on_stop = True
+    summary = train(spec, first)
+    assert summary["episodes"] == len(first.episodes) == 8
+    assert first.checkpoints == [8, 8]  # the periodic one, then the one on stop
+    state = torch.load(tmp_path / "split/checkpoint.pt", weights_only=True)
+    assert state["transitions"] == 30 * 8  # mid-episode, not the checkpoint at episode 8
+    rest = Recorder(first_index=8)
+    train(spec, rest, resume=True)
+    split = first.episodes + rest.episodes
+    keys = ["reward", "tec", "capture_rate", "efficiency", "path_length", "critic_loss"]
+    assert len(split) == len(whole.episodes) == 32
+    for a, b in zip(whole.episodes, split, strict=True):
+        assert [a.get(k) for k in keys] == pytest.approx([b.get(k) for k in keys], rel=1e-5)
+
+
+def test_a_stopped_run_writes_no_checkpoint_unless_asked(tmp_path: Path) -> None:
+    stopped = StopsAfterSteps(30)
+    train(tiny("maddpg", tmp_path, episodes=32), stopped)
+    assert stopped.checkpoints == [8]  # the periodic one only (the worker's choice)
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    assert state["episodes"] == 8
+    assert state["transitions"] == 20 * 8
+
+
+def test_ctrl_c_stops_the_command_line_run_with_a_checkpoint_to_resume(tmp_path: Path) -> None:
+    metrics = tmp_path / "metrics.jsonl"
+    command = [sys.executable, "-m", "swarmdeck.cli", "train", "--algo", "cmd-maddpg"]
+    command += ["--episodes", "100000", "--out", str(tmp_path), "--quiet", *TINY]
+    command += ["--set", "checkpoint_every=100000"]  # no periodic one: only the stop's
+    process = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    try:
+        wait_for(
+            lambda: metrics.exists() and len(metrics.read_text().splitlines()) >= 100,
+            timeout=120,
+            what="100 episodes trained (the reporter writes them 100 at a time)",
+        )
+        os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C at a terminal sends
+        _, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    assert process.returncode == 130
+    assert "stopping after this step and writing a checkpoint" in err
+    assert "--resume" in err
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    episodes = [json.loads(line)["episode"] for line in metrics.open()]
+    assert state["episodes"] == len(episodes) >= 100  # every episode reported is in it
+    assert episodes == list(range(len(episodes)))
+    assert "replay" in state["learner"]  # enough to resume
 
 
 def test_the_zone_curriculum_changes_what_the_critics_learn(tmp_path: Path) -> None:
