@@ -371,7 +371,7 @@ def write_report(
         ),
         "",
     ]
-    lines += coverage(collected)
+    lines += coverage(collected, probe=bool(args.set))
     for scenario, rows in results.items():
         lines += [
             f"## {scenario}\n",
@@ -402,19 +402,28 @@ def machine_labels(results: dict[str, Any]) -> dict[str, str]:
     return {**labels, **({"": "?"} if "" in names else {})}
 
 
-def coverage(collected: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
+def coverage(
+    collected: dict[str, dict[str, list[dict[str, Any]]]], probe: bool = False
+) -> list[str]:
     """The report's account of the paper's grid: the seeds recorded per scenario and method,
-    and what is missing, so that a partial grid says so."""
+    and what is missing, so that a partial grid says so. A ``probe`` (a report of other
+    settings) accounts only for the scenarios and methods it has records of: it is not the
+    paper's grid, and the grid's missing runs are results.md's."""
+    scenarios = [s for s in SCENARIOS if not probe or s in collected]
+    methods = [m for m in METHODS if not probe or any(m in by for by in collected.values())]
     lines = [
-        "## Coverage of the paper's grid\n",
-        f"Seeds recorded of the {len(PAPER_SEEDS)} per cell (every scenario and method):\n",
-        "| scenario | " + " | ".join(METHODS) + " |",
-        "|---|" + "---|" * len(METHODS),
+        "## Coverage of this probe\n" if probe else "## Coverage of the paper's grid\n",
+        f"Seeds recorded of the {len(PAPER_SEEDS)} per cell"
+        + (
+            " (the scenarios and methods probed):\n" if probe else " (every scenario and method):\n"
+        ),
+        "| scenario | " + " | ".join(methods) + " |",
+        "|---|" + "---|" * len(methods),
     ]
     missing: list[tuple[str, str, int]] = []  # (scenario, method, seeds short)
-    for scenario in SCENARIOS:
+    for scenario in scenarios:
         cells = []
-        for method in METHODS:
+        for method in methods:
             seeds = {r["spec"]["seed"] for r in collected.get(scenario, {}).get(method, [])}
             done = len(seeds & set(PAPER_SEEDS))
             cells.append(f"{done} of {len(PAPER_SEEDS)}")
@@ -426,13 +435,19 @@ def coverage(collected: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]
         lines.append(
             "Not run yet (runs missing): "
             + ", ".join(f"{scenario} {method} ({short})" for scenario, method, short in missing)
-            + ". The same command with `--resume` and the default `--scenarios` and `--seeds` "
-            "trains only what is missing (`make reproduce` does it for results.md)."
+            + (
+                ". The same command with `--resume` and `--seeds "
+                + " ".join(map(str, PAPER_SEEDS))
+                + "` trains only what is missing."
+                if probe
+                else ". The same command with `--resume` and the default `--scenarios` and "
+                "`--seeds` trains only what is missing (`make reproduce` does it for results.md)."
+            )
             + _missing_cost(collected, missing)
             + "\n"
         )
     else:
-        lines.append("Every cell of the grid is recorded.\n")
+        lines.append(f"Every cell of the {'probe' if probe else 'grid'} is recorded.\n")
     return lines
 
 

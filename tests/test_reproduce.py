@@ -79,9 +79,13 @@ def test_tiny_reproduction_writes_the_report_and_its_records(tmp_path: Path) -> 
     assert "[results-other.md](results-other.md)" in text
     assert "[data/results/](data/results/)" in text
     assert "cmd-maddpg does" in text  # computed verdicts
-    assert "| 3a2o | 2 of 5 | 2 of 5 | 0 of 5 |" in text  # the grid's coverage
-    assert "| 10a5o | 0 of 5 | 0 of 5 | 0 of 5 |" in text
-    assert "3a2o maddpg (3), 3a2o cmd-maddpg (3), 3a2o maddpg+local (5)" in text
+    # A probe (--set) accounts for what it probed, not for the paper's grid.
+    assert "## Coverage of this probe" in text
+    assert "| scenario | maddpg | cmd-maddpg |\n" in text
+    assert "| 3a2o | 2 of 5 | 2 of 5 |\n" in text
+    assert "| 10a5o |" not in text
+    assert "runs missing): 3a2o maddpg (3), 3a2o cmd-maddpg (3). " in text
+    assert "`--resume` and `--seeds 0 1 2 3 4` trains only what is missing" in text
     assert "than maddpg" in text
     for image in ("3a2o-tec.png", "3a2o-reward.png", "3a2o-trajectories-cmd-maddpg.png"):
         assert (tmp_path / "docs" / "img" / image).stat().st_size > 1000
@@ -344,6 +348,7 @@ def test_coverage_prices_the_missing_runs_by_the_recorded_ones() -> None:
         },
     }
     text = "\n".join(coverage(collected))
+    assert "## Coverage of the paper's grid" in text
     assert "| 7a5o | 2 of 5 | 1 of 5 | 0 of 5 |" in text
     # 3 MADDPG runs at 1.5 h, 4 CMD-MADDPG at 3 h, 5 ablation runs at MADDPG's 1.5 h = 24 h;
     # 10a5o has no record of either algorithm.
