@@ -150,16 +150,26 @@ class PlannerUnit:
 
 
 def machine() -> str:
-    """The CPU a record's timings were measured on (its model name) and its core count."""
-    name = platform.processor() or platform.machine()
+    """The CPU a record's timings were measured on: its model name, core count and widest
+    vector units (a virtual machine's model name can be as bare as "AMD EPYC")."""
+    name, flags = platform.processor() or platform.machine(), set()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                name = line.split(":", 1)[1].strip()
+            key, _, value = line.partition(":")
+            if key.strip() == "model name":
+                name = value.strip()
+            elif key.strip() == "flags":
+                flags = set(value.split())
+            if name and flags:
                 break
     except OSError:  # not Linux
         pass
-    return f"{name}, {os.cpu_count()} cores"
+    units = [label for flag, label in VECTOR_UNITS if flag in flags][:2]
+    return ", ".join([name, f"{os.cpu_count()} cores", *units])
+
+
+#: /proc/cpuinfo flags that set matrix-product speed apart, widest first (machine()).
+VECTOR_UNITS = (("amx_tile", "AMX"), ("avx512f", "AVX-512"), ("avx2", "AVX2"))
 
 
 def grid(
