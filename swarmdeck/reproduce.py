@@ -336,8 +336,8 @@ def write_report(
         "# Reproduction results\n",
         "Written by `swarmdeck reproduce` from the records of "
         f"{len(every)} training runs in [{link}/]({link}/), which these commands produced "
-        f"({core_hours:.1f} core-hours of training on this machine, 2 CPU cores, one core "
-        "per run):\n",
+        f"({core_hours:.1f} core-hours of training, one core per run, on the machines named "
+        "below):\n",
         *(f"- `{c}`" for c in commands),
         "",
         f"Budget: {args.episodes:,} training episodes per run (the paper's Table 1: "
