@@ -115,10 +115,12 @@ def stands_for(recorded: dict[str, Any], unit: "Unit | PlannerUnit") -> bool:
 
 
 def is_current(spec: dict[str, Any]) -> bool:
-    """Whether a record's spec still stands for the run it names (a record made under
-    other defaults, or naming a field that no longer exists, does not)."""
+    """Whether a record's spec still stands for the run (or the planner's evaluation) it
+    names: a record made under other defaults, or naming a field that no longer exists, does
+    not."""
     try:
-        return stands_for(spec, Unit.of(spec))
+        unit = PlannerUnit.of(spec) if spec.get("name") in PLANNERS else Unit.of(spec)
+        return stands_for(spec, unit)
     except (ValueError, KeyError, TypeError):  # a removed field, a value out of bounds
         return False
 
@@ -143,6 +145,13 @@ class PlannerUnit:
 
     def spec(self) -> dict[str, Any]:
         return {"version": RECORD_VERSION, **asdict(self), "configs": self.configs()}
+
+    @classmethod
+    def of(cls, spec: dict[str, Any]) -> "PlannerUnit":
+        """The evaluation a planner record's spec names (its configs are recomputed)."""
+        return cls(
+            spec["scenario"], spec["name"], spec["seed"], spec["eval_episodes"], spec["overrides"]
+        )
 
     def record_path(self, records: Path) -> Path:
         folder = "classical-full" if PLANNERS[self.name] else "classical-incomplete"
@@ -229,12 +238,14 @@ def write_record(unit: "Unit | PlannerUnit", record: dict[str, Any], records: Pa
     return path
 
 
-def records_in(records: Path) -> Iterator[tuple[Path, dict[str, Any]]]:
+def records_in(records: Path, planners: bool = False) -> Iterator[tuple[Path, dict[str, Any]]]:
     """Every record of a learned method in one report's folder
-    (``<records>/<scenario>/<method>/seed<k>.json``), with its path."""
+    (``<records>/<scenario>/<method>/seed<k>.json``), with its path; with ``planners``, the
+    classical planner's records instead."""
     for path in sorted(records.glob("*/*/seed*.json")):
         record: dict[str, Any] = json.loads(path.read_text())
-        if record.get("spec", {}).get("method") in METHODS:
+        spec = record.get("spec", {})
+        if (spec.get("name") in PLANNERS) if planners else (spec.get("method") in METHODS):
             yield path, record
 
 

@@ -3,10 +3,10 @@
 Each report of ``swarmdeck reproduce`` covers one set of settings (its ``--set`` and budget),
 so the probes of an experiment each have their own report. This page reads the records of
 all of them and puts the settings in a column: one table per scenario, one row per method
-and settings, with the means ± 95 % intervals over seeds. It trains and evaluates nothing;
-the classical planner's rows are in each report, beside the learners they were evaluated
-with. A record that no longer stands for its run (made under other defaults) is left out
-and named.
+and settings, with the means ± 95 % intervals over seeds, and the classical planner's rows
+from its records (reports record its evaluations on the seeds of their learners), one per
+set of environment settings. It trains and evaluates nothing. A record that no longer stands
+for its run (made under other defaults) is left out and named.
 """
 
 import argparse
@@ -20,6 +20,7 @@ from swarmdeck.evaluate import format_interval, interval
 from swarmdeck.records import (
     EVAL_EPISODES,
     METHODS,
+    PLANNERS,
     TABLE1_EPISODES,
     is_current,
     records_in,
@@ -36,10 +37,12 @@ COLUMNS = (
 
 @dataclass(frozen=True)
 class Settings:
-    """What sets one row apart: the method, its budget and its ``--set`` overrides."""
+    """What sets one row apart: the method, its budget and its ``--set`` overrides (for the
+    classical planner, which trains nothing, ``episodes`` is 0 and the overrides are the
+    environment's)."""
 
     scenario: str
-    method: str
+    method: str  # a learned method, or a name of PLANNERS
     episodes: int
     eval_episodes: int
     overrides: str  # canonical JSON of the overrides, so that settings can be compared
@@ -47,7 +50,10 @@ class Settings:
     def label(self) -> str:
         pairs = json.loads(self.overrides)
         parts = [f"`{k}={json.dumps(v)}`" for k, v in sorted(pairs.items())]
-        if (self.episodes, self.eval_episodes) != (TABLE1_EPISODES, EVAL_EPISODES):
+        if self.method in PLANNERS:
+            if self.eval_episodes != EVAL_EPISODES:
+                parts.append(f"{self.eval_episodes} evaluated")
+        elif (self.episodes, self.eval_episodes) != (TABLE1_EPISODES, EVAL_EPISODES):
             parts.append(f"{self.episodes:,} episodes, {self.eval_episodes} evaluated")
         return ", ".join(parts) or "defaults"
 
@@ -55,21 +61,22 @@ class Settings:
 def gather(
     data: Path,
 ) -> tuple[dict[Settings, dict[int, tuple[dict[str, Any], str]]], list[Path]]:
-    """{settings: {seed: (record, report name)}} of every current record, and the stale
-    records' paths. A seed recorded by two reports under the same settings counts once (the
-    later finished)."""
+    """{settings: {seed: (record, report name)}} of every current record, the planner's
+    included, and the stale records' paths. A seed recorded by two reports under the same
+    settings counts once (the later finished)."""
     rows: dict[Settings, dict[int, tuple[dict[str, Any], str]]] = {}
     stale: list[Path] = []
     for folder in sorted(f for f in data.iterdir() if f.is_dir()):  # one per report
-        for path, record in records_in(folder):
+        found = [*records_in(folder), *records_in(folder, planners=True)]
+        for path, record in found:
             spec = record["spec"]
             if not is_current(spec):
                 stale.append(path)
                 continue
             key = Settings(
                 spec["scenario"],
-                spec["method"],
-                spec["episodes"],
+                spec.get("method") or spec["name"],
+                spec.get("episodes", 0),
                 spec["eval_episodes"],
                 json.dumps(spec["overrides"], sort_keys=True),
             )
@@ -83,7 +90,7 @@ def gather(
 def write_summary(data: Path, path: Path) -> int:
     """Write the page; returns the number of rows."""
     rows, stale = gather(data)
-    method_order = {m: i for i, m in enumerate(METHODS)}
+    method_order = {m: i for i, m in enumerate([*METHODS, *PLANNERS])}
     keys = sorted(
         rows,
         key=lambda k: (
@@ -102,8 +109,10 @@ def write_summary(data: Path, path: Path) -> int:
         "evaluation means, ± the 95 % interval over seeds (none for one seed); `maddpg+local` "
         "is MADDPG with CMD-MADDPG's global+local reward. Settings are the runs' `--set` "
         "overrides; *defaults* means none, and a budget other than the paper's (20,000 "
-        "episodes, 200 evaluated) is named. The classical planner's rows, and the plots, are "
-        "in each report. What each probe was for: [experiments.md](experiments.md).",
+        "episodes, 200 evaluated) is named. The classical planner's rows come from its "
+        "evaluations on the seeds of the learners it was reported beside, and its settings are "
+        "the environment's alone (it trains nothing: no training minutes); the plots are in "
+        "each report. What each probe was for: [experiments.md](experiments.md).",
     ]
     scenario = None
     for key in keys:
@@ -122,7 +131,11 @@ def write_summary(data: Path, path: Path) -> int:
         cells = [
             format_interval(interval([r["eval"][m]["mean"] for r in records])) for m, _ in COLUMNS
         ]
-        minutes = format_interval(interval([r["train"]["wall_s"] / 60 for r in records]), 1)
+        minutes = (
+            "—"
+            if key.method in PLANNERS
+            else format_interval(interval([r["train"]["wall_s"] / 60 for r in records]), 1)
+        )
         links = ", ".join(
             f"[{name}]({_link(data.parent / f'{name}.md', docs)})" for name in reports
         )

@@ -6,20 +6,27 @@ from pathlib import Path
 import pytest
 
 from swarmdeck.cli import main as cli
-from swarmdeck.records import Unit
+from swarmdeck.records import PlannerUnit, Unit
 
 
 def _record(
-    data: Path, report: str, unit: Unit, capture: float, tec: float, finished: str = "2026-12-14"
+    data: Path,
+    report: str,
+    unit: Unit | PlannerUnit,
+    capture: float,
+    tec: float,
+    finished: str = "2026-12-14",
 ) -> Path:
-    """A record as reproduce writes it, with made-up evaluation figures."""
+    """A record as reproduce writes it, with made-up evaluation figures (a planner's has no
+    training)."""
     figures = {"capture_rate": capture, "tec": tec, "uav_conflicts": 0.5, "reward": 10.0}
-    record = {
+    record: dict[str, object] = {
         "spec": unit.spec(),
         "finished": finished,
-        "train": {"wall_s": 600.0},
         "eval": {m: {"mean": v, "ci95": 0.0, "n": 200} for m, v in figures.items()},
     }
+    if isinstance(unit, Unit):
+        record["train"] = {"wall_s": 600.0}
     path = unit.record_path(data / report)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(record))
@@ -84,6 +91,48 @@ def test_a_record_made_under_other_defaults_is_left_out_and_named(tmp_path: Path
     assert _rows(text)["3a2o", "maddpg", "defaults"][:2] == ["1", "0.300"]
     assert "Left out: 1 record(s)" in text
     assert "seed1.json" in text
+
+
+def test_the_planner_has_a_row_per_environment_setting_from_every_report(
+    tmp_path: Path,
+) -> None:
+    data, page = tmp_path / "data", tmp_path / "summary.md"
+    incomplete, full = "classical (incomplete information)", "classical (full information)"
+    ego = {"threat_ego_features": True}
+    _record(data, "results", Unit("5a5o", "maddpg", 0, 20_000, 200), 0.05, 0.3)
+    for seed, capture in ((0, 1.0), (1, 0.9)):
+        _record(data, "results", PlannerUnit("5a5o", incomplete, seed, 200), capture, 0.0)
+    _record(data, "results", PlannerUnit("5a5o", full, 0, 200), 1.0, 0.0)
+    # Two reports of the same environment settings evaluated seed 0: it counts once, the
+    # later evaluation.
+    _record(data, "results-ego", PlannerUnit("5a5o", incomplete, 0, 200, ego), 0.2, 0.1)
+    _record(
+        data,
+        "results-ego-lr",
+        PlannerUnit("5a5o", incomplete, 0, 200, ego),
+        0.8,
+        0.1,
+        finished="2026-12-15",
+    )
+    _record(data, "results-ego", PlannerUnit("5a5o", incomplete, 2, 200, ego), 0.6, 0.1)
+    stale = _record(data, "results", PlannerUnit("5a5o", full, 1, 200), 0.0, 9.0)
+    record = json.loads(stale.read_text())
+    record["spec"]["configs"]["planner"]["reassign_margin"] = 99.0  # a default changed since
+    stale.write_text(json.dumps(record))
+
+    assert cli(["summary", "--data", str(data), "--report", str(page)]) == 0
+    text = page.read_text()
+    rows = _rows(text)
+    assert rows["5a5o", incomplete, "defaults"][:2] == ["2", "0.950 ± 0.098"]
+    assert rows["5a5o", incomplete, "defaults"][-2] == "—"  # it trains nothing
+    assert rows["5a5o", full, "defaults"][:2] == ["1", "1.000"]  # the stale seed 1 left out
+    ego_row = rows["5a5o", incomplete, "`threat_ego_features=true`"]
+    assert ego_row[:2] == ["2", "0.700 ± 0.196"]
+    assert "[results-ego-lr](results-ego-lr.md)" in ego_row[-1]
+    assert "Left out: 1 record(s)" in text
+    assert "classical-full/seed1.json" in text
+    table = [line.split("|")[1].strip() for line in text.splitlines() if line[:2] == "| "]
+    assert table[1:] == ["maddpg", full, incomplete, incomplete]  # the learners first
 
 
 def test_a_missing_data_folder_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
