@@ -108,6 +108,15 @@ class EnvConfig:
         lo=0.0,
         hi=1e4,
     )
+    progress_potential: bool = spec(
+        False,
+        "Pay the progress term as a potential difference (potential-based shaping, Ng et al. "
+        "1999): a re-assignment after a capture costs the distance it adds, and the episode's "
+        "end pays each UAV the distance it had left, so a finished episode's progress is the "
+        "UAVs' first distances, however they flew. False: a re-assigned UAV closes its new "
+        "distance afresh and is paid for it again (docs/experiments.md: the learners earn "
+        "two thirds more progress than the classical planner on 3a2o that way).",
+    )
     capture_bonus: float = spec(10.0, "Reward to a UAV that captures a target.", lo=0.0, hi=1e4)
     threat_penalty: float = spec(
         1.0,

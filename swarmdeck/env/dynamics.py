@@ -162,7 +162,11 @@ class StepKernel:
 
         closed = s["assigned_dist"] - target_dist.gather(1, s["assignment"][:, None])[:, 0]
         s["assignment"] = self._reassign(s)
-        s["assigned_dist"] = target_dist.gather(1, s["assignment"][:, None])[:, 0]
+        assigned_dist = target_dist.gather(1, s["assignment"][:, None])[:, 0]
+        if c.progress_potential:  # the potential -distance, 0 once every target has fallen
+            left = torch.where(s["target_alive"].any(0), assigned_dist, 0.0)
+            closed = torch.where(alive_before.any(0), s["assigned_dist"] - left, 0.0)
+        s["assigned_dist"] = assigned_dist
 
         body_dist = dist[:, 2 * M :]  # (N, K + N, B): threat zones, then teammates
         contact = (body_dist < self.touch) & self.not_self

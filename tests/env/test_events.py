@@ -3,7 +3,10 @@
 import pytest
 import torch
 
-from tests.env.conftest import HOVER, act, hand_env
+from swarmdeck.algos.classical import ClassicalPlanner
+from swarmdeck.algos.configs import ClassicalConfig
+from swarmdeck.env import make
+from tests.env.conftest import HOVER, act, hand_env, still_world
 
 
 def test_threat_collision_is_counted_once_per_entry_and_paid_every_step() -> None:
@@ -133,3 +136,46 @@ def test_reward_mixes_local_and_global_terms() -> None:
     local = sum(out.reward_terms.values())
     assert isinstance(local, torch.Tensor)
     assert out.reward[0].tolist() == pytest.approx([local[0].mean().item()] * 2)
+
+
+def test_a_reassigned_uav_is_paid_its_new_distance_again_unless_progress_is_a_potential() -> None:
+    # UAV 1 captures target 0, UAV 0's, 0.2 from UAV 0; UAV 0 is re-assigned to target 1,
+    # 0.6 to its west. Hovering through the capture closes nothing; the jump from 0.2 to 0.6
+    # costs only as a potential.
+    uavs, targets = [[0.0, 0.0], [0.2, 0.1]], [[0.2, 0.0], [-0.6, 0.0]]
+    paid = {}
+    for potential in (False, True):
+        env = hand_env(uavs, targets, uav_heading=[3.14159265, 0.0], progress_potential=potential)
+        weight = env.config.progress_weight
+        out = env.step(act(HOVER, HOVER))
+        assert env.assignment[0].tolist()[0] == 1
+        jump = out.reward_terms["progress"][0, 0].item()
+        assert jump == pytest.approx(0.0 if not potential else -0.4 * weight, abs=1e-4)
+        flown = 0.0
+        for _ in range(5):  # fly west, towards target 1
+            out = env.step(act((1.0, 0.0), HOVER))
+            flown += out.reward_terms["progress"][0, 0].item()
+        assert flown == pytest.approx(5 * env.config.uav_max_speed * weight, rel=1e-3)
+        paid[potential] = jump + flown
+    assert paid[False] - paid[True] == pytest.approx(0.4 * weight, abs=1e-3)
+
+
+def test_as_a_potential_a_finished_episode_pays_each_uav_its_first_distance() -> None:
+    env = make("3a2o", n_envs=32, seed=3, auto_reset=False, **still_world(progress_potential=True))
+    planner = ClassicalPlanner(ClassicalConfig(full_information=True), env.config)
+    first = env.state["assigned_dist"].clone()  # (N, B)
+    progress = torch.zeros_like(first)
+    ended = torch.zeros(32, dtype=torch.bool)
+    reassigned = torch.zeros(32, dtype=torch.bool)
+    start = env.assignment.clone()
+    for _ in range(env.config.max_steps):
+        out = env.step(planner.act(env))
+        progress += out.reward_terms["progress"].T * (~ended).float()
+        reassigned |= (env.assignment != start).any(1) & ~ended
+        ended |= out.terminated
+    finished = ended.nonzero().squeeze(1)
+    assert len(finished) >= 24  # the planner captures (almost) everything
+    assert bool(reassigned[finished].any())  # re-assignments happened, and cost nothing net
+    weight = env.config.progress_weight
+    expected = weight * first[:, finished]
+    torch.testing.assert_close(progress[:, finished], expected, atol=1e-3, rtol=0.0)
