@@ -241,11 +241,11 @@ def write_record(unit: "Unit | PlannerUnit", record: dict[str, Any], records: Pa
 def records_in(records: Path, planners: bool = False) -> Iterator[tuple[Path, dict[str, Any]]]:
     """Every record of a learned method in one report's folder
     (``<records>/<scenario>/<method>/seed<k>.json``), with its path; with ``planners``, the
-    classical planner's records instead."""
+    classical planner's records too."""
     for path in sorted(records.glob("*/*/seed*.json")):
         record: dict[str, Any] = json.loads(path.read_text())
         spec = record.get("spec", {})
-        if (spec.get("name") in PLANNERS) if planners else (spec.get("method") in METHODS):
+        if spec.get("method") in METHODS or (planners and spec.get("name") in PLANNERS):
             yield path, record
 
 

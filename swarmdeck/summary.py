@@ -67,8 +67,7 @@ def gather(
     rows: dict[Settings, dict[int, tuple[dict[str, Any], str]]] = {}
     stale: list[Path] = []
     for folder in sorted(f for f in data.iterdir() if f.is_dir()):  # one per report
-        found = [*records_in(folder), *records_in(folder, planners=True)]
-        for path, record in found:
+        for path, record in records_in(folder, planners=True):
             spec = record["spec"]
             if not is_current(spec):
                 stale.append(path)

@@ -160,13 +160,14 @@ class StepKernel:
         s["t"] = s["t"] + 1
         s["capture_step"] = torch.where(captured_now, s["t"], s["capture_step"])
 
-        closed = s["assigned_dist"] - target_dist.gather(1, s["assignment"][:, None])[:, 0]
+        held_dist, held = s["assigned_dist"], s["assignment"]
         s["assignment"] = self._reassign(s)
-        assigned_dist = target_dist.gather(1, s["assignment"][:, None])[:, 0]
+        s["assigned_dist"] = target_dist.gather(1, s["assignment"][:, None])[:, 0]
         if c.progress_potential:  # the potential -distance, 0 once every target has fallen
-            left = torch.where(s["target_alive"].any(0), assigned_dist, 0.0)
-            closed = torch.where(alive_before.any(0), s["assigned_dist"] - left, 0.0)
-        s["assigned_dist"] = assigned_dist
+            left = torch.where(s["target_alive"].any(0), s["assigned_dist"], 0.0)
+            closed = torch.where(alive_before.any(0), held_dist - left, 0.0)
+        else:  # towards the target held before any re-assignment
+            closed = held_dist - target_dist.gather(1, held[:, None])[:, 0]
 
         body_dist = dist[:, 2 * M :]  # (N, K + N, B): threat zones, then teammates
         contact = (body_dist < self.touch) & self.not_self
