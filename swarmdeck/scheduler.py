@@ -9,10 +9,12 @@ import math
 import os
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from multiprocessing import active_children, get_context
 from pathlib import Path
+from types import FrameType
 
 from swarmdeck.records import Unit
 
@@ -62,10 +64,39 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
+@contextmanager
+def interrupted_by_signals() -> Iterator[None]:
+    """While inside, SIGINT and SIGTERM raise KeyboardInterrupt (named after the signal), and
+    after the first a second SIGINT does too while SIGTERM is ignored, so the stop is not
+    cut short. Installed whatever the process inherited: a command started in the background
+    from a script inherits SIGINT ignored, and Python then installs no handler of its own,
+    so without this a grid that trains in worker processes would never hear its Ctrl-C, and
+    a SIGTERM would kill it while its workers trained on."""
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def run_units(units: list[Unit], run: Callable[[Unit], Path], jobs: int) -> None:
     """``run`` every unit in order, ``jobs`` at a time in worker processes (one torch thread
     each) when more than one, never more at once than the machine's memory holds. ``run``
-    must be picklable (a module-level function, or a ``functools.partial`` of one)."""
+    must be picklable (a module-level function, or a ``functools.partial`` of one). SIGINT
+    or SIGTERM stops it (``interrupted_by_signals``): a run training then stops after its
+    step with a checkpoint (``stop_on_interrupt``), and KeyboardInterrupt is raised here."""
+    with interrupted_by_signals():
+        _run_units(units, run, jobs)
+
+
+def _run_units(units: list[Unit], run: Callable[[Unit], Path], jobs: int) -> None:
     budget = available_bytes() or math.inf
     need = {id(unit): unit_bytes(unit) for unit in units}
     for unit in units:

@@ -247,9 +247,18 @@ def test_jobs_train_runs_in_parallel_processes(tmp_path: Path) -> None:
         assert (tmp_path / f"docs/data/results/3a2o/maddpg/seed{seed}.json").exists()
 
 
-@pytest.mark.parametrize("jobs", ["1", "2"])
+def _ignore_sigint() -> None:
+    """As a command started in the background from a script, which inherits SIGINT ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.mark.parametrize(
+    ("jobs", "stop"),
+    [("1", signal.SIGINT), ("2", signal.SIGINT), ("2", signal.SIGTERM)],
+    ids=["1-SIGINT", "2-SIGINT", "2-SIGTERM"],
+)
 def test_a_stopped_grid_leaves_checkpoints_to_resume_and_no_record(
-    tmp_path: Path, jobs: str
+    tmp_path: Path, jobs: str, stop: signal.Signals
 ) -> None:
     small = ["--set", "n_envs=8", "--set", "buffer_size=2000", "--set", "batch_size=32"]
     small += ["--set", "warmup_transitions=64", "--set", "hidden=16"]
@@ -263,6 +272,7 @@ def test_a_stopped_grid_leaves_checkpoints_to_resume_and_no_record(
         text=True,
         start_new_session=True,
         env={**os.environ, "OMP_NUM_THREADS": "1"},
+        preexec_fn=_ignore_sigint,  # the grid installs its own handlers whatever it inherits
     )
     training = [tmp_path / f"runs/3a2o/maddpg/seed{k}/metrics.jsonl" for k in range(int(jobs))]
     try:
@@ -271,7 +281,7 @@ def test_a_stopped_grid_leaves_checkpoints_to_resume_and_no_record(
             timeout=180,
             what=f"{jobs} run(s) training",
         )
-        process.send_signal(signal.SIGINT)  # to the grid's process alone, not its workers
+        process.send_signal(stop)  # to the grid's process alone, not its workers
         _, err = process.communicate(timeout=120)
     finally:
         with contextlib.suppress(ProcessLookupError):  # the workers too, if any are left
