@@ -15,8 +15,9 @@ import torch
 
 from swarmdeck import reproduce
 from swarmdeck.evaluate import evaluate
+from swarmdeck.figures import image_tag
 from swarmdeck.records import Unit, block_means, grid, machine
-from swarmdeck.reproduce import coverage, image_tag, main
+from swarmdeck.reproduce import coverage, main
 from swarmdeck.scheduler import next_fitting, unit_bytes
 from tests.support import wait_for
 
