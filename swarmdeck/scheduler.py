@@ -17,6 +17,7 @@ from pathlib import Path
 from types import FrameType
 
 from swarmdeck.records import Unit
+from swarmdeck.signals import stop_signals_handled
 
 #: Memory a training process takes besides its replay (torch, the networks, the envs).
 PROCESS_OVERHEAD_BYTES = 2_000_000_000
@@ -78,12 +79,8 @@ def interrupted_by_signals() -> Iterator[None]:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with stop_signals_handled(on_signal):
         yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def run_units(units: list[Unit], run: Callable[[Unit], Path], jobs: int) -> None:

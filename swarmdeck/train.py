@@ -24,6 +24,7 @@ from swarmdeck.algos.common import exploration_std, ramp
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.env import make
 from swarmdeck.env.core import UAVSwarmEnv
+from swarmdeck.signals import stop_signals_handled
 
 CHECKPOINT = "checkpoint.pt"
 
@@ -141,12 +142,8 @@ def stop_on_interrupt(reporter: FileReporter, name: str) -> Iterator[None]:
             flush=True,
         )
 
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with stop_signals_handled(on_signal):
         yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def build(spec: TrainSpec) -> tuple[MADDPG, UAVSwarmEnv]:
