@@ -84,10 +84,17 @@ class ReplayBuffer:
     """A ring of preallocated tensors; ``add`` writes a batch of transitions, ``sample`` reads.
 
     ``specs`` maps each field to the shape of one transition's value (e.g. obs: (N, D)).
+    With ``flagged_share`` > 0 the ring also keeps the positions of the transitions ``add``
+    was told are flagged (rare events, such as a UAV meeting a threat zone), and ``sample``
+    draws that share of each batch from them, the rest uniformly from all.
     """
 
     def __init__(
-        self, capacity: int, specs: dict[str, tuple[int, ...]], device: torch.device
+        self,
+        capacity: int,
+        specs: dict[str, tuple[int, ...]],
+        device: torch.device,
+        flagged_share: float = 0.0,
     ) -> None:
         self.capacity = capacity
         self.device = device
@@ -96,19 +103,62 @@ class ReplayBuffer:
         }
         self.cursor = 0
         self.size = 0
+        self.flagged_share = flagged_share
+        # The flagged transitions as insertion numbers (transition k sits in row k % capacity),
+        # oldest first, in a ring of their own: entries first_flag .. flag_count - 1 are live.
+        # An entry goes stale when the main ring overwrites its row, oldest first, so the
+        # stale ones are always a prefix and dropping them is a count, not a search.
+        self.added = 0
+        self.flag_ids = (
+            torch.zeros(capacity, dtype=torch.int64, device=device) if flagged_share > 0 else None
+        )
+        self.first_flag = 0
+        self.flag_count = 0
 
-    def add(self, batch: dict[str, Tensor]) -> None:
-        """Append ``batch[name]`` (n, *shape) for every field, overwriting the oldest."""
+    @property
+    def flagged(self) -> int:
+        """How many of the stored transitions are flagged."""
+        return self.flag_count - self.first_flag
+
+    def add(self, batch: dict[str, Tensor], flags: Tensor | None = None) -> None:
+        """Append ``batch[name]`` (n, *shape) for every field, overwriting the oldest;
+        ``flags`` (n,) bool marks the flagged ones (kept only with ``flagged_share`` > 0)."""
         n = next(iter(batch.values())).shape[0]
         index = (self.cursor + torch.arange(n, device=self.device)) % self.capacity
         for name, store in self.data.items():
             store[index] = batch[name].to(store.dtype)
         self.cursor = (self.cursor + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
+        if self.flag_ids is not None:
+            self._add_flags(n, flags)
+        self.added += n
+
+    def _add_flags(self, n: int, flags: Tensor | None) -> None:
+        assert self.flag_ids is not None
+        if flags is not None:
+            ids = self.added + flags.nonzero().squeeze(1)
+            slots = (self.flag_count + torch.arange(len(ids), device=self.device)) % self.capacity
+            self.flag_ids[slots] = ids
+            self.flag_count += len(ids)
+        # Rows older than the newest ``capacity`` transitions were just overwritten.
+        oldest_kept = self.added + n - self.capacity
+        window = min(self.flagged, n)
+        if window > 0 and oldest_kept > 0:
+            slots = (self.first_flag + torch.arange(window, device=self.device)) % self.capacity
+            self.first_flag += int((self.flag_ids[slots] < oldest_kept).sum())
 
     def sample(self, batch_size: int, generator: torch.Generator) -> dict[str, Tensor]:
-        """``batch_size`` transitions drawn uniformly with replacement."""
+        """``batch_size`` transitions drawn with replacement: uniformly, or, while there are
+        flagged ones, the first ``flagged_share`` of the batch from them."""
         index = torch.randint(0, self.size, (batch_size,), generator=generator, device=self.device)
+        n_flagged = round(self.flagged_share * batch_size) if self.flagged > 0 else 0
+        if n_flagged > 0:
+            assert self.flag_ids is not None
+            pick = torch.randint(
+                0, self.flagged, (n_flagged,), generator=generator, device=self.device
+            )
+            slots = (self.first_flag + pick) % self.capacity
+            index[:n_flagged] = self.flag_ids[slots] % self.capacity
         return {name: store[index] for name, store in self.data.items()}
 
     def state_dict(self) -> dict[str, object]:
@@ -117,7 +167,19 @@ class ReplayBuffer:
         while a checkpoint is written, and on the larger scenarios the replay alone is
         gigabytes (10a5o: 8.1 GB for MADDPG at the default capacity; a run was killed for
         memory that way). The rows past ``size`` are saved too, as zeros."""
-        return {"cursor": self.cursor, "size": self.size, "data": dict(self.data)}
+        state: dict[str, object] = {
+            "cursor": self.cursor,
+            "size": self.size,
+            "data": dict(self.data),
+        }
+        if self.flag_ids is not None:
+            state["flags"] = {
+                "added": self.added,
+                "first": self.first_flag,
+                "count": self.flag_count,
+                "ids": self.flag_ids,
+            }
+        return state
 
     def load_state_dict(self, state: dict[str, object]) -> None:
         """Restore what ``state_dict`` saved."""
@@ -127,3 +189,13 @@ class ReplayBuffer:
         assert isinstance(data, dict)
         for name, values in data.items():
             self.data[name][: self.size] = values[: self.size]
+        flags = state.get("flags")
+        if self.flag_ids is not None:
+            if not isinstance(flags, dict):
+                raise ValueError(
+                    "zone_replay_share: the checkpoint's replay was saved without the flagged "
+                    "transitions' positions (trained with zone_replay_share=0)"
+                )
+            self.added, self.first_flag = int(flags["added"]), int(flags["first"])
+            self.flag_count = int(flags["count"])
+            self.flag_ids.copy_(flags["ids"])

@@ -81,6 +81,15 @@ class MaddpgConfig:
         lo=0.0,
         hi=1.0,
     )
+    zone_replay_share: float = spec(
+        0.0,
+        "Share of each update's batch drawn from the stored transitions in which some UAV "
+        "paid a threat-collision or early-warning penalty, the rest uniformly from the "
+        "whole replay; 0: uniform sampling (the paper's). Late in training such transitions "
+        "are rare (about one step in a thousand), so a uniform batch holds few of them.",
+        lo=0.0,
+        hi=1.0,
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")

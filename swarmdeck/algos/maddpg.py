@@ -48,7 +48,9 @@ class MADDPG:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
         specs = self.replay_specs(config, env_config)
-        self.buffer = ReplayBuffer(config.buffer_size, specs, self.device)
+        self.buffer = ReplayBuffer(
+            config.buffer_size, specs, self.device, flagged_share=config.zone_replay_share
+        )
         self.updates = 0
         self.zone_penalty_scale = 1.0
         """The share of the zone penalties the updates train on (``zone_penalty_ramp``); the
@@ -96,7 +98,9 @@ class MADDPG:
     def replay_bytes(cls, config: MaddpgConfig, env_config: EnvConfig) -> int:
         """The replay's memory at ``config.buffer_size`` transitions, allocated up front."""
         specs = cls.replay_specs(config, env_config)
-        return config.buffer_size * 4 * sum(math.prod(shape) for shape in specs.values())
+        per_transition = 4 * sum(math.prod(shape) for shape in specs.values())
+        flag_ring = 8 if config.zone_replay_share > 0 else 0  # int64 positions of flagged ones
+        return config.buffer_size * (per_transition + flag_ring)
 
     # ----------------------------------------------------------------------- acting
     def begin(self, n_envs: int) -> None:
@@ -127,7 +131,11 @@ class MADDPG:
     def store(self, obs: Tensor, actions: Tensor, out: StepOutput) -> None:
         """Add the batch of transitions that ``out`` ended to the replay (and keep the acting
         state current, as ``after_step`` does)."""
-        self.buffer.add(self.transition(obs, actions, out))
+        flags = None
+        if self.config.zone_replay_share > 0:
+            terms = out.reward_terms
+            flags = ((terms["threat_collision"] != 0) | (terms["early_warning"] != 0)).any(1)
+        self.buffer.add(self.transition(obs, actions, out), flags)
 
     def transition(self, obs: Tensor, actions: Tensor, out: StepOutput) -> dict[str, Tensor]:
         """One step's transitions as replay fields, each (B, ...)."""

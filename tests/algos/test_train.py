@@ -114,7 +114,11 @@ def test_smoke_run_through_the_command_line(
 
 @pytest.mark.parametrize(
     ("algo", "extra"),
-    [*((algo, {}) for algo in sorted(LEARNERS)), ("maddpg", {"zone_penalty_ramp": 0.5})],
+    [
+        *((algo, {}) for algo in sorted(LEARNERS)),
+        ("maddpg", {"zone_penalty_ramp": 0.5}),
+        ("cmd-maddpg", {"zone_replay_share": 0.25}),
+    ],
 )
 def test_resumed_run_equals_an_uninterrupted_one(
     algo: str, extra: dict[str, Any], tmp_path: Path

@@ -1,0 +1,128 @@
+"""The replay ring: uniform sampling, and the share drawn from flagged transitions."""
+
+from typing import Any
+
+import pytest
+import torch
+
+from swarmdeck.algos import CONFIGS, LEARNERS
+from swarmdeck.algos.common import ReplayBuffer
+from swarmdeck.env import make, scenario_config
+
+CPU = torch.device("cpu")
+
+
+def filled(share: float, capacity: int, batches: list[list[bool]]) -> ReplayBuffer:
+    """A ring whose one field ``id`` holds each transition's insertion number; ``batches``
+    are the flags of the transitions added, one ``add`` per list."""
+    buffer = ReplayBuffer(capacity, {"id": ()}, CPU, flagged_share=share)
+    added = 0
+    for flags in batches:
+        ids = torch.arange(added, added + len(flags), dtype=torch.float32)
+        buffer.add({"id": ids}, torch.tensor(flags))
+        added += len(flags)
+    return buffer
+
+
+def flagged_ids(batches: list[list[bool]], capacity: int) -> set[int]:
+    """The insertion numbers of the flagged transitions still in a ring of ``capacity``."""
+    flags = [f for batch in batches for f in batch]
+    kept = range(max(0, len(flags) - capacity), len(flags))
+    return {i for i in kept if flags[i]}
+
+
+# Flags over 5 adds into a ring of 10: 23 transitions, so the first 13 are overwritten,
+# including flagged ones at the ring's wrap and in the middle of an add.
+BATCHES = [
+    [True, False, False, True, True],
+    [False, True, False, False, False, True, False],
+    [True, True, False],
+    [False, False, False, True],
+    [False, True, False, False],
+]
+
+
+def test_the_ring_tracks_exactly_the_flagged_transitions_it_still_holds() -> None:
+    for k in range(1, len(BATCHES) + 1):  # after every add, wraps included
+        assert filled(0.5, 10, BATCHES[:k]).flagged == len(flagged_ids(BATCHES[:k], 10))
+    buffer = filled(0.5, 10, BATCHES)
+    ids = buffer.sample(400, torch.Generator().manual_seed(0))["id"].long().tolist()
+    held = set(range(13, 23))
+    assert flagged_ids(BATCHES, 10) == {13, 18, 20}  # 0, 3, 4 and 12 were overwritten
+    assert set(ids) <= held  # nothing overwritten is ever drawn
+    assert set(ids[:200]) == {13, 18, 20}  # the flagged share: every flagged one, only them
+    assert set(ids[200:]) == held  # the rest uniformly from the whole ring
+
+
+def test_without_flagged_transitions_the_batch_is_uniform() -> None:
+    buffer = filled(0.5, 10, [[False] * 6])
+    assert buffer.flagged == 0
+    ids = buffer.sample(200, torch.Generator().manual_seed(0))["id"].long().tolist()
+    assert set(ids) == set(range(6))
+
+
+def test_share_zero_samples_as_the_plain_ring_does() -> None:
+    plain = filled(0.0, 10, BATCHES)
+    assert plain.flag_ids is None  # nothing kept
+    ordinary = ReplayBuffer(10, {"id": ()}, CPU)
+    added = 0
+    for flags in BATCHES:
+        ordinary.add({"id": torch.arange(added, added + len(flags), dtype=torch.float32)})
+        added += len(flags)
+    a = plain.sample(64, torch.Generator().manual_seed(1))["id"]
+    b = ordinary.sample(64, torch.Generator().manual_seed(1))["id"]
+    assert torch.equal(a, b)
+
+
+def test_the_flagged_positions_survive_a_state_round_trip() -> None:
+    buffer = filled(0.25, 10, BATCHES)
+    restored = ReplayBuffer(10, {"id": ()}, CPU, flagged_share=0.25)
+    restored.load_state_dict(buffer.state_dict())
+    assert restored.flagged == buffer.flagged
+    a = buffer.sample(64, torch.Generator().manual_seed(2))["id"]
+    b = restored.sample(64, torch.Generator().manual_seed(2))["id"]
+    assert torch.equal(a, b)
+    more = [False, True, False]  # and both go on alike
+    buffer.add({"id": torch.tensor([23.0, 24.0, 25.0])}, torch.tensor(more))
+    restored.add({"id": torch.tensor([23.0, 24.0, 25.0])}, torch.tensor(more))
+    assert restored.flagged == buffer.flagged == len(flagged_ids([*BATCHES, more], 10))
+
+
+def test_a_replay_saved_without_flags_is_refused_naming_the_field() -> None:
+    plain = filled(0.0, 10, BATCHES)
+    shared = ReplayBuffer(10, {"id": ()}, CPU, flagged_share=0.25)
+    with pytest.raises(ValueError, match="zone_replay_share"):
+        shared.load_state_dict(plain.state_dict())
+
+
+@pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
+def test_the_learner_flags_the_steps_where_a_uav_paid_a_zone_penalty(algo: str) -> None:
+    # A wide warning ring, so that some steps pay the zone terms and some do not.
+    env_fields: dict[str, Any] = {"warning_margin": 0.2}
+    config = CONFIGS[algo](n_envs=8, buffer_size=1000, batch_size=64, hidden=16)
+    shared = CONFIGS[algo](**{**config.__dict__, "zone_replay_share": 0.5})
+    env = make("5a5o", n_envs=8, seed=5, **env_fields, **config.env_overrides())
+    learner = LEARNERS[algo](shared, env.config, seed=5)
+    learner.begin(8)
+    obs, paid = env.obs, 0
+    for _ in range(12):
+        actions = learner.act(obs, 0.5)
+        out = env.step(actions)
+        terms = out.reward_terms
+        paid += int(((terms["threat_collision"] + terms["early_warning"]) != 0).any(1).sum())
+        learner.store(obs, actions, out)
+        obs = out.obs
+    assert 0 < paid < 12 * 8
+    assert learner.buffer.flagged == paid
+    learner.update()  # the mixed batch trains
+
+
+@pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
+def test_replay_bytes_counts_the_flag_ring(algo: str) -> None:
+    config = CONFIGS[algo](buffer_size=1000, hidden=16, zone_replay_share=0.1)
+    env_config = scenario_config("7a5o")
+    learner = LEARNERS[algo](config, env_config)
+    buffer = learner.buffer
+    assert buffer.flag_ids is not None
+    allocated = sum(t.nbytes for t in buffer.data.values()) + buffer.flag_ids.nbytes
+    assert LEARNERS[algo].replay_bytes(config, env_config) == allocated
