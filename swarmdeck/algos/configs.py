@@ -85,8 +85,8 @@ class MaddpgConfig:
         0.0,
         "Share of each update's batch drawn from the stored transitions in which some UAV "
         "paid a threat-collision or early-warning penalty, the rest uniformly from the "
-        "whole replay; 0: uniform sampling (the paper's). Late in training such transitions "
-        "are rare (about one step in a thousand), so a uniform batch holds few of them.",
+        "whole replay; 0: uniform sampling (the paper's). On 3a2o they are about an eighth "
+        "of the replay late in training (most of them in the early-warning ring only).",
         lo=0.0,
         hi=1.0,
     )
