@@ -84,9 +84,10 @@ class MaddpgConfig:
     zone_replay_share: float = spec(
         0.0,
         "Share of each update's batch drawn from the stored transitions in which some UAV "
-        "paid a threat-collision or early-warning penalty, the rest uniformly from the "
-        "whole replay; 0: uniform sampling (the paper's). On 3a2o they are about an eighth "
-        "of the replay late in training (most of them in the early-warning ring only).",
+        "paid a threat-collision or early-warning penalty (a teammate's ring counts too), the "
+        "rest uniformly from the whole replay; 0: uniform sampling (the paper's). On 3a2o "
+        "they are about an eighth of the replay late in training, almost all early-warning "
+        "steps.",
         lo=0.0,
         hi=1.0,
     )

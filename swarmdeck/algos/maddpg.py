@@ -26,6 +26,13 @@ from swarmdeck.env.core import StepOutput
 from swarmdeck.env.dynamics import obs_dim, weighted_reward
 
 
+def zone_terms(terms: dict[str, Tensor]) -> Tensor:
+    """(B, N) each UAV's unweighted threat-collision plus early-warning terms: what the zone
+    curriculum scales and what ``zone_replay_share`` flags (the early-warning term counts
+    teammates' rings too)."""
+    return terms["threat_collision"] + terms["early_warning"]
+
+
 class MADDPG:
     """The learner: acts in batched envs, stores transitions, updates all agents at once."""
 
@@ -132,9 +139,8 @@ class MADDPG:
         """Add the batch of transitions that ``out`` ended to the replay (and keep the acting
         state current, as ``after_step`` does)."""
         flags = None
-        if self.config.zone_replay_share > 0:
-            terms = out.reward_terms
-            flags = ((terms["threat_collision"] != 0) | (terms["early_warning"] != 0)).any(1)
+        if self.config.zone_replay_share > 0:  # some UAV paid a zone term (both are <= 0)
+            flags = (zone_terms(out.reward_terms) != 0).any(1)
         self.buffer.add(self.transition(obs, actions, out), flags)
 
     def transition(self, obs: Tensor, actions: Tensor, out: StepOutput) -> dict[str, Tensor]:
@@ -153,8 +159,7 @@ class MADDPG:
     def zone_reward(self, terms: dict[str, Tensor]) -> Tensor:
         """(B, N) the part of each UAV's reward that the threat-collision and early-warning
         terms make, weighted local and global as the environment weights the whole reward."""
-        zone = terms["threat_collision"] + terms["early_warning"]
-        return weighted_reward(zone, self.env_config, agent_dim=1)
+        return weighted_reward(zone_terms(terms), self.env_config, agent_dim=1)
 
     def training_reward(self, batch: dict[str, Tensor]) -> Tensor:
         """(b, N) the rewards the updates learn from: the stored ones, with the zone penalties
