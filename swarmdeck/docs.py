@@ -101,6 +101,9 @@ PAGES = {"config.md": config_page, "metrics.md": metrics_page}
 def main(argv: list[str] | None = None) -> int:
     """Write every generated page into the folder given (default: docs/)."""
     args = sys.argv[1:] if argv is None else argv
+    if len(args) > 1 or (args and args[0].startswith("-")):
+        print("usage: python -m swarmdeck.docs [FOLDER]  (default: docs)", file=sys.stderr)
+        return 2
     folder = Path(args[0] if args else "docs")
     folder.mkdir(parents=True, exist_ok=True)
     for name, page in PAGES.items():

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from swarmdeck.docs import PAGES
+from swarmdeck.docs import PAGES, main
 from swarmdeck.env.metrics import METRICS
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -20,3 +20,14 @@ def test_every_metric_has_its_definition_in_the_docs() -> None:
     page = (DOCS / "metrics.md").read_text()
     for name, definition in METRICS.items():
         assert f"| `{name}` | {definition} |" in page
+
+
+def test_an_option_is_refused_not_taken_for_the_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["--help"]) == 2
+    assert "usage" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+    assert main([str(tmp_path / "out")]) == 0
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(PAGES)

@@ -197,6 +197,7 @@ class StepKernel:
         s["ep_reward"] = s["ep_reward"] + local.sum(0)
         s["ep_path_length"] = s["ep_path_length"] + flown
         s["ep_tec"] = s["ep_tec"] + new_contact[:, :K].sum((0, 1))
+        s["ep_zone_steps"] = s["ep_zone_steps"] + contact[:, :K].any(1).sum(0)
         # A UAV pair appears twice (i sees j, j sees i): halve to count pairs.
         s["ep_uav_conflicts"] = s["ep_uav_conflicts"] + new_contact[:, K:].sum((0, 1)) * 0.5
         s["ep_early_warnings"] = (

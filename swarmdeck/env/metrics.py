@@ -16,6 +16,9 @@ METRICS: dict[str, str] = {
     "boundary, time).",
     "tec": "TEC, total threat-zone collisions: the number of times a UAV entered a threat zone "
     "(centre distance < UAV radius + threat radius), counted once per entry per (UAV, zone).",
+    "zone_steps": "Threat-zone steps: the UAV-steps spent inside a threat zone (inside at least "
+    "one), summed over the UAVs; beside tec it tells a graze (a step or two per entry) from "
+    "a flight through a zone.",
     "uav_conflicts": "UAV-UAV conflicts: the number of times two UAVs came into contact "
     "(centre distance < twice the UAV radius), counted once per entry per pair.",
     "early_warnings": "Early-warning intrusions: the number of times a UAV entered the critical "
@@ -39,6 +42,7 @@ METRICS: dict[str, str] = {
 ACCUMULATORS = (
     "ep_reward",
     "ep_tec",
+    "ep_zone_steps",
     "ep_uav_conflicts",
     "ep_early_warnings",
     "ep_boundary_hits",
@@ -60,6 +64,7 @@ def episode_metrics(state: dict[str, Tensor], config: EnvConfig) -> dict[str, Te
     return {
         "reward": state["ep_reward"].clone(),
         "tec": state["ep_tec"].clone(),
+        "zone_steps": state["ep_zone_steps"].clone(),
         "uav_conflicts": state["ep_uav_conflicts"].clone(),
         "early_warnings": state["ep_early_warnings"].clone(),
         "boundary_hits": state["ep_boundary_hits"].clone(),

@@ -21,6 +21,35 @@ def test_threat_collision_is_counted_once_per_entry_and_paid_every_step() -> Non
     assert out.episode is not None
     assert out.episode["tec"][0].item() == 1.0
     assert out.episode["early_warnings"][0].item() == 1.0
+    assert out.episode["zone_steps"][0].item() == 3.0
+
+
+def test_zone_steps_count_uav_steps_inside_any_zone() -> None:
+    # UAV 0 sits where two zones overlap (two entries, one UAV-step per step), UAV 1 inside
+    # one zone, UAV 2 in a zone's warning margin only (0.16 from its centre).
+    env = hand_env(
+        [[0.0, 0.0], [0.6, 0.0], [-0.6, 0.16]],
+        [[0.8, 0.8]],
+        threat_pos=[[0.1, 0.0], [-0.1, 0.0], [0.6, 0.05], [-0.6, 0.0]],
+        max_steps=4,
+    )
+    for _ in range(4):
+        out = env.step(act(HOVER, HOVER, HOVER))
+    assert out.episode is not None
+    assert out.episode["tec"][0].item() == 3.0
+    assert out.episode["zone_steps"][0].item() == 8.0
+
+
+def test_flying_through_a_zone_centre_takes_its_contact_diameter() -> None:
+    # Full speed 0.02 east along y = 0 through a zone at the origin: inside while the centre
+    # distance is below 0.14, i.e. for x in (-0.14, 0.14): 0.28 / 0.02 = 14 steps, 13 when
+    # the step that lands on the edge falls just outside.
+    env = hand_env([[-0.3, 0.0]], [[0.9, 0.9]], threat_pos=[[0.0, 0.0]], max_steps=30)
+    for _ in range(30):
+        out = env.step(act((1.0, 0.0)))
+    assert out.episode is not None
+    assert out.episode["tec"][0].item() == 1.0
+    assert out.episode["zone_steps"][0].item() == pytest.approx(14.0, abs=1.0)
 
 
 def test_leaving_and_reentering_counts_two_collisions() -> None:

@@ -26,6 +26,7 @@ def test_straight_pursuit_episode() -> None:
     # Progress 10 * (0.51 - 0.11) + capture 10 - time 0.05 * 19 running steps.
     assert metrics["reward"] == pytest.approx(4.0 + 10.0 - 0.95, abs=1e-4)
     assert metrics["tec"] == metrics["uav_conflicts"] == metrics["early_warnings"] == 0.0
+    assert metrics["zone_steps"] == 0.0
 
 
 def test_uncaptured_target_is_censored_and_zero_efficiency() -> None:

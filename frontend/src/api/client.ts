@@ -146,6 +146,7 @@ export const AXIS_SERIES = ["env_steps", "wall_s"] as const;
 export const TABLE_METRICS: readonly { name: string; label: string; better: "high" | "low" }[] = [
   { name: "reward", label: "global reward", better: "high" },
   { name: "tec", label: "TEC (threat-zone collisions)", better: "low" },
+  { name: "zone_steps", label: "UAV-steps inside threat zones", better: "low" },
   { name: "uav_conflicts", label: "UAV–UAV conflicts", better: "low" },
   { name: "early_warnings", label: "early-warning intrusions", better: "low" },
   { name: "capture_rate", label: "capture rate", better: "high" },
@@ -157,6 +158,7 @@ export const TABLE_METRICS: readonly { name: string; label: string; better: "hig
 export const METRIC_LABELS: Record<string, string> = {
   reward: "global reward",
   tec: "TEC",
+  zone_steps: "threat-zone steps",
   capture_rate: "capture rate",
   uav_conflicts: "UAV–UAV conflicts",
   efficiency: "efficiency",

@@ -32,7 +32,7 @@ const BANDS: [BandKind, string][] = [
   ["minmax", "min–max over seeds"],
   ["none", "no band"],
 ];
-const CHART_METRICS = ["reward", "tec", "capture_rate", "uav_conflicts", "efficiency", "early_warnings", "capture_time", "path_length", "critic_loss", "actor_loss"];
+const CHART_METRICS = ["reward", "tec", "zone_steps", "capture_rate", "uav_conflicts", "efficiency", "early_warnings", "capture_time", "path_length", "critic_loss", "actor_loss"];
 const TABLE_POINTS = 2000;
 const RECOMPUTE_MS = 250;
 const POLL_MS = 5000;
