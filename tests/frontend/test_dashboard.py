@@ -22,6 +22,18 @@ from tests.frontend.conftest import ADMIN_TOKEN, TINY
 EPISODES = 120
 ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
 VIEWPORT = {"width": 1400, "height": 1000}
+#: The comparison table's rows, in order (frontend/src/api/client.ts, TABLE_METRICS).
+TABLE_METRICS = (
+    "reward",
+    "tec",
+    "zone_steps",
+    "uav_conflicts",
+    "early_warnings",
+    "capture_rate",
+    "capture_time",
+    "path_length",
+    "efficiency",
+)
 
 
 def new_context(browser: Browser) -> BrowserContext:
@@ -135,7 +147,14 @@ def test_launch_watch_compare_share(server: str, browser: Browser, artifacts: Pa
     expect(page.locator(".legend li")).to_have_count(2)
     expect(page.locator(".compare-page .legend")).to_contain_text("maddpg")
     expect(page.locator(".compare-page .legend")).to_contain_text("cmd-maddpg")
-    expect(page.locator(".metrics-table:not(.per-run) tbody tr")).to_have_count(8)
+    rows = page.locator(".metrics-table:not(.per-run) tbody tr")
+    expect(rows).to_have_count(len(TABLE_METRICS))
+    assert [row.get_attribute("data-metric") for row in rows.all()] == list(TABLE_METRICS)
+    # Every metric reaches the table from the worker's episodes, both groups a figure.
+    figure = re.compile(r"^-?\d[\d.]*(e[-+]?\d+)? \(1\)")  # one seed per group
+    for metric in TABLE_METRICS:
+        cells = page.locator(f".metrics-table:not(.per-run) tr[data-metric='{metric}'] td.num")
+        expect(cells).to_have_text([figure, figure])
     page.wait_for_function(
         "() => Number(document.querySelector('.compare-chart')?.dataset.points) >= 100"
     )
@@ -172,7 +191,9 @@ def test_launch_watch_compare_share(server: str, browser: Browser, artifacts: Pa
     shared.wait_for_function(
         "() => Number(document.querySelector('.compare-chart')?.dataset.points) >= 100"
     )
-    expect(shared.locator(".metrics-table:not(.per-run) tbody tr")).to_have_count(8)
+    expect(shared.locator(".metrics-table:not(.per-run) tbody tr")).to_have_count(
+        len(TABLE_METRICS)
+    )
     assert shared.evaluate("localStorage.getItem('swarmdeck.token')") is None
     for absent in ("#share-panel", "#share-create", "a[href$='/launch']", "[data-action]"):
         expect(shared.locator(absent)).to_have_count(0)
