@@ -35,17 +35,21 @@ class MemoryActor(nn.Module):
 
     encode e = relu(W_e o); h = [e, m]; read r = sigmoid(W_r h) * m;
     write m' = g * tanh(W_c h) + (1 - g) * m with g = sigmoid(W_g h);
-    action = W_2 relu(W_1 [e, r, m']) (pre-tanh).
+    action = W_2 relu(W_1 [e, r, m']) (pre-tanh). ``shared``: one set of these weights that
+    every UAV uses, each still in its turn.
     """
 
-    def __init__(self, n_agents: int, obs_dim: int, memory: int, hidden: int) -> None:
+    def __init__(
+        self, n_agents: int, obs_dim: int, memory: int, hidden: int, shared: bool = False
+    ) -> None:
         super().__init__()
-        self.encode = BatchedLinear(n_agents, obs_dim, hidden)
-        self.read_gate = BatchedLinear(n_agents, hidden + memory, memory)
-        self.write_gate = BatchedLinear(n_agents, hidden + memory, memory)
-        self.content = BatchedLinear(n_agents, hidden + memory, memory)
-        self.policy = BatchedLinear(n_agents, hidden + 2 * memory, hidden)
-        self.head = BatchedLinear(n_agents, hidden, 2)
+        A, S = n_agents, shared
+        self.encode = BatchedLinear(A, obs_dim, hidden, S)
+        self.read_gate = BatchedLinear(A, hidden + memory, memory, S)
+        self.write_gate = BatchedLinear(A, hidden + memory, memory, S)
+        self.content = BatchedLinear(A, hidden + memory, memory, S)
+        self.policy = BatchedLinear(A, hidden + 2 * memory, hidden, S)
+        self.head = BatchedLinear(A, hidden, 2, S)
 
     def forward(self, obs: Tensor, memory: Tensor) -> tuple[Tensor, Tensor]:
         """All agents at once, each with the memory it saw: (A, b, D), (A, b, H) ->
@@ -174,7 +178,8 @@ class CMDMADDPG(MADDPG):
 
     # ----------------------------------------------------------- ALGO LOGIC: the actor
     def build_actor(self) -> nn.Module:
-        return MemoryActor(self.n_agents, self.obs_dim, self.memory_size, self.config.hidden)
+        c = self.config
+        return MemoryActor(self.n_agents, self.obs_dim, self.memory_size, c.hidden, c.shared_actor)
 
     def actor_logits(self, actor: nn.Module, batch: dict[str, Tensor], nxt: bool) -> Tensor:
         obs = batch["next_obs" if nxt else "obs"].transpose(0, 1)

@@ -13,30 +13,42 @@ from torch import Tensor, nn
 
 
 class BatchedLinear(nn.Module):
-    """``A`` independent linear layers: (A, b, in) -> (A, b, out)."""
+    """``A`` independent linear layers: (A, b, in) -> (A, b, out). ``shared``: one layer that
+    every agent uses (parameter sharing), stored once and broadcast over the agent axis."""
 
-    def __init__(self, n_agents: int, in_features: int, out_features: int) -> None:
+    def __init__(
+        self, n_agents: int, in_features: int, out_features: int, shared: bool = False
+    ) -> None:
         super().__init__()
+        stacked = 1 if shared else n_agents
         bound = 1.0 / math.sqrt(in_features)  # nn.Linear's default initialisation
-        self.weight = nn.Parameter(torch.empty(n_agents, in_features, out_features))
-        self.bias = nn.Parameter(torch.empty(n_agents, 1, out_features))
+        self.weight = nn.Parameter(torch.empty(stacked, in_features, out_features))
+        self.bias = nn.Parameter(torch.empty(stacked, 1, out_features))
         nn.init.uniform_(self.weight, -bound, bound)
         nn.init.uniform_(self.bias, -bound, bound)
+        self.shared = shared
 
     def forward(self, x: Tensor) -> Tensor:
+        if self.shared:
+            A = x.shape[0]
+            return torch.baddbmm(self.bias.expand(A, -1, -1), x, self.weight.expand(A, -1, -1))
         return torch.baddbmm(self.bias, x, self.weight)
 
     def agent(self, i: int, x: Tensor) -> Tensor:
         """Agent ``i``'s layer alone: (b, in) -> (b, out)."""
-        return torch.addmm(self.bias[i], x, self.weight[i])
+        k = 0 if self.shared else i
+        return torch.addmm(self.bias[k], x, self.weight[k])
 
 
 class BatchedMLP(nn.Module):
-    """``A`` independent MLPs with ReLU hidden layers: (A, b, in) -> (A, b, out)."""
+    """``A`` independent MLPs with ReLU hidden layers: (A, b, in) -> (A, b, out); ``shared``:
+    one MLP for every agent."""
 
-    def __init__(self, n_agents: int, sizes: list[int]) -> None:
+    def __init__(self, n_agents: int, sizes: list[int], shared: bool = False) -> None:
         super().__init__()
-        self.layers = nn.ModuleList(BatchedLinear(n_agents, a, b) for a, b in pairwise(sizes))
+        self.layers = nn.ModuleList(
+            BatchedLinear(n_agents, a, b, shared) for a, b in pairwise(sizes)
+        )
 
     def linears(self) -> list[BatchedLinear]:
         """The layers, first to last."""
@@ -51,7 +63,8 @@ class BatchedMLP(nn.Module):
 
 
 def clip_grad_per_agent(module: nn.Module, max_norm: float) -> None:
-    """Clip each agent's gradient norm (over all its parameters) to ``max_norm``."""
+    """Clip each agent's gradient norm (over all its parameters) to ``max_norm``; a shared
+    network's is clipped as one agent's."""
     grads = [p.grad for p in module.parameters() if p.grad is not None]
     if not grads:
         return

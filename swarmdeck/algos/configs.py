@@ -91,6 +91,13 @@ class MaddpgConfig:
         lo=0.0,
         hi=1.0,
     )
+    shared_actor: bool = spec(
+        False,
+        "One actor network for every UAV (parameter sharing) instead of one each: every UAV "
+        "still acts on its own observation alone (decentralised execution), and the one actor "
+        "learns from all of the UAVs' gradients, averaged. The critics stay one per UAV. "
+        "False: the paper's separate actors.",
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")

@@ -65,9 +65,10 @@ class MADDPG:
 
     # ----------------------------------------------------------- ALGO LOGIC: the actor
     def build_actor(self) -> nn.Module:
-        """One MLP per UAV: own observation -> pre-tanh action."""
+        """One MLP per UAV (or one for all, ``shared_actor``): own observation -> pre-tanh
+        action."""
         H = self.config.hidden
-        return BatchedMLP(self.n_agents, [self.obs_dim, H, H, 2])
+        return BatchedMLP(self.n_agents, [self.obs_dim, H, H, 2], self.config.shared_actor)
 
     def actor_logits(self, actor: nn.Module, batch: dict[str, Tensor], nxt: bool) -> Tensor:
         """(N, b, 2) pre-tanh actions of every agent for the stored obs at t (or t+1)."""
@@ -205,6 +206,8 @@ class MADDPG:
         logits = self.actor_logits(self.actor, batch, nxt=False)  # (N, b, 2)
         actor_q = self.q_with_own_action(stored_in, torch.tanh(logits), batch["action"])
         actor_loss = -actor_q.mean(1).sum() + c.action_reg * logits.square().mean((1, 2)).sum()
+        if c.shared_actor:  # the one actor follows the agents' mean gradient, not their sum
+            actor_loss = actor_loss / N
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()  # type: ignore[no-untyped-call]  # (torch leaves it untyped)
         clip_grad_per_agent(self.actor, c.grad_clip)
@@ -215,7 +218,7 @@ class MADDPG:
         self.updates += 1
         return {
             "critic_loss": critic_loss.item() / N,
-            "actor_loss": actor_loss.item() / N,
+            "actor_loss": actor_loss.item() / (1 if c.shared_actor else N),
             "q_mean": q.detach().mean().item(),
         }
 

@@ -118,6 +118,7 @@ def test_smoke_run_through_the_command_line(
         *((algo, {}) for algo in sorted(LEARNERS)),
         ("maddpg", {"zone_penalty_ramp": 0.5}),
         ("cmd-maddpg", {"zone_replay_share": 0.25}),
+        ("cmd-maddpg", {"shared_actor": True}),
     ],
 )
 def test_resumed_run_equals_an_uninterrupted_one(
