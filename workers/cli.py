@@ -15,13 +15,13 @@ reachable within --connect-timeout seconds.
 """
 
 import argparse
-import faulthandler
 import logging
 import os
 import signal
 import sys
 import threading
 import time
+import traceback
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -130,6 +130,18 @@ def first_claim(api: WorkerApi, connect_timeout_s: float) -> ClaimedRun | None:
             time.sleep(delay)
 
 
+def dump_threads(signum: int, frame: FrameType | None) -> None:
+    """Every thread's stack to stderr. A Python handler, run in the main thread with the
+    interpreter's lock held, rather than faulthandler's C one: that one walks the threads
+    without the lock and can crash the process when a thread exits meanwhile (CPython
+    issue 116008; a worker's run threads end whenever a run does)."""
+    names = {thread.ident: thread.name for thread in threading.enumerate()}
+    for ident, stack in sys._current_frames().items():
+        print(f"Thread 0x{ident:016x} ({names.get(ident, 'unnamed')}):", file=sys.stderr)
+        traceback.print_stack(stack, file=sys.stderr)
+    sys.stderr.flush()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: ``python -m workers`` / ``swarmdeck worker``; returns the exit code."""
     args = parser().parse_args(argv)
@@ -197,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     # SIGUSR1 writes every thread's stack to stderr, for a worker that does not stop.
-    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    signal.signal(signal.SIGUSR1, dump_threads)
     log.info(
         "worker %s on %s with %d slot(s)%s, data in %s",
         api.worker_id,
