@@ -26,17 +26,14 @@ class BatchedLinear(nn.Module):
         self.bias = nn.Parameter(torch.empty(stacked, 1, out_features))
         nn.init.uniform_(self.weight, -bound, bound)
         nn.init.uniform_(self.bias, -bound, bound)
-        self.shared = shared
 
     def forward(self, x: Tensor) -> Tensor:
-        if self.shared:
-            A = x.shape[0]
-            return torch.baddbmm(self.bias.expand(A, -1, -1), x, self.weight.expand(A, -1, -1))
-        return torch.baddbmm(self.bias, x, self.weight)
+        A = x.shape[0]  # expanding to the stack's own size is a no-op view
+        return torch.baddbmm(self.bias.expand(A, -1, -1), x, self.weight.expand(A, -1, -1))
 
     def agent(self, i: int, x: Tensor) -> Tensor:
         """Agent ``i``'s layer alone: (b, in) -> (b, out)."""
-        k = 0 if self.shared else i
+        k = i if self.weight.shape[0] > 1 else 0  # a shared layer is every agent's
         return torch.addmm(self.bias[k], x, self.weight[k])
 
 

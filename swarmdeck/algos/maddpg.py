@@ -205,9 +205,9 @@ class MADDPG:
         # Each agent's critic sees its own fresh action and the others' stored actions.
         logits = self.actor_logits(self.actor, batch, nxt=False)  # (N, b, 2)
         actor_q = self.q_with_own_action(stored_in, torch.tanh(logits), batch["action"])
-        actor_loss = -actor_q.mean(1).sum() + c.action_reg * logits.square().mean((1, 2)).sum()
-        if c.shared_actor:  # the one actor follows the agents' mean gradient, not their sum
-            actor_loss = actor_loss / N
+        per_agent = -actor_q.mean(1) + c.action_reg * logits.square().mean((1, 2))  # (N,)
+        # Separate actors: each its own loss. One shared actor: the agents' mean gradient.
+        actor_loss = per_agent.mean() if c.shared_actor else per_agent.sum()
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()  # type: ignore[no-untyped-call]  # (torch leaves it untyped)
         clip_grad_per_agent(self.actor, c.grad_clip)
@@ -218,7 +218,7 @@ class MADDPG:
         self.updates += 1
         return {
             "critic_loss": critic_loss.item() / N,
-            "actor_loss": actor_loss.item() / (1 if c.shared_actor else N),
+            "actor_loss": per_agent.mean().item(),
             "q_mean": q.detach().mean().item(),
         }
 
