@@ -98,6 +98,30 @@ class MaddpgConfig:
         "learns from all of the UAVs' gradients, averaged. The critics stay one per UAV. "
         "False: the paper's separate actors.",
     )
+    twin_critics: bool = spec(
+        False,
+        "Two critics per UAV, each trained toward the smaller of their two target values "
+        "(clipped double Q: TD3, and MATD3 for several agents); the actor follows the first. "
+        "False: one critic each (the paper's).",
+    )
+    target_noise: float = spec(
+        0.0,
+        "Std of the Gaussian noise added to the target actors' actions in the critics' "
+        "targets, clipped to +-target_noise_clip (target policy smoothing, TD3); 0: none "
+        "(the paper's).",
+        lo=0.0,
+        hi=2.0,
+    )
+    target_noise_clip: float = spec(
+        0.5, "Bound on each component of the target-policy smoothing noise.", lo=0.0, hi=2.0
+    )
+    policy_delay: int = spec(
+        1,
+        "Critic updates per actor update; the target networks move only with the actor "
+        "(TD3 uses 2). 1: the actors and targets move at every update (the paper's).",
+        lo=1,
+        hi=100,
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")

@@ -49,7 +49,9 @@ class MADDPG:
         N, D, H = self.n_agents, self.obs_dim, config.hidden
         self.actor = self.build_actor().to(self.device)
         critic_in = N * D + N * 2 + self.critic_extra_dim()
-        self.critic = BatchedMLP(N, [critic_in, H, H, 1]).to(self.device)
+        # Twin critics: agent i's two are rows i and N + i of one stack.
+        self.n_critics = 2 * N if config.twin_critics else N
+        self.critic = BatchedMLP(self.n_critics, [critic_in, H, H, 1]).to(self.device)
         self.target_actor = copy.deepcopy(self.actor)
         self.target_critic = copy.deepcopy(self.critic)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
@@ -59,6 +61,8 @@ class MADDPG:
             config.buffer_size, specs, self.device, flagged_share=config.zone_replay_share
         )
         self.updates = 0
+        self.last_actor_loss = 0.0
+        """The actor loss of the latest actor step (``policy_delay`` skips some updates')."""
         self.zone_penalty_scale = 1.0
         """The share of the zone penalties the updates train on (``zone_penalty_ramp``); the
         training loop sets it from its progress."""
@@ -173,9 +177,10 @@ class MADDPG:
 
     # --------------------------------------------------------------------- learning
     def update(self) -> dict[str, float]:
-        """One gradient step of every critic (eq. 11) and every actor (eq. 10)."""
+        """One gradient step of every critic (eq. 11) and, every ``policy_delay`` updates,
+        of every actor (eq. 10) and the target networks."""
         c = self.config
-        N = self.n_agents
+        N, K = self.n_agents, self.n_critics
         batch = self.buffer.sample(c.batch_size, self.generator)
         b = c.batch_size
         obs_joint = batch["obs"].reshape(b, -1)
@@ -183,25 +188,49 @@ class MADDPG:
 
         with torch.no_grad():
             next_actions = torch.tanh(self.actor_logits(self.target_actor, batch, nxt=True))
+            if c.target_noise > 0:  # target policy smoothing
+                noise = torch.randn(
+                    next_actions.shape, generator=self.generator, device=self.device
+                )
+                smoothing = (c.target_noise * noise).clamp(
+                    -c.target_noise_clip, c.target_noise_clip
+                )
+                next_actions = (next_actions + smoothing).clamp(-1.0, 1.0)
             next_in = self._critic_input(
                 next_joint,
                 next_actions.transpose(0, 1).reshape(b, -1),
                 self.critic_extra(batch, nxt=True),
             )
-            next_q = self.target_critic(next_in.expand(N, -1, -1))[..., 0]  # (N, b)
+            next_q = self.target_critic(next_in.expand(K, -1, -1))[..., 0]  # (K, b)
+            if K > N:  # clipped double Q: the smaller of each agent's two
+                next_q = torch.minimum(next_q[:N], next_q[N:])
             alive = 1.0 - batch["terminated"]
-            y = self.training_reward(batch).T + c.gamma * alive * next_q
+            y = self.training_reward(batch).T + c.gamma * alive * next_q  # (N, b)
 
         extra = self.critic_extra(batch, nxt=False)
         taken = batch["action"].reshape(b, -1)
         stored_in = self._critic_input(obs_joint, taken, extra)
-        q = self.critic(stored_in.expand(N, -1, -1))[..., 0]
-        critic_loss = (q - y).square().mean(1).sum()
+        q = self.critic(stored_in.expand(K, -1, -1))[..., 0]  # (K, b)
+        critic_loss = (q - y.repeat(K // N, 1)).square().mean(1).sum()
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         clip_grad_per_agent(self.critic, c.grad_clip)
         self.critic_opt.step()
 
+        self.updates += 1
+        if self.updates % c.policy_delay == 0:
+            self.last_actor_loss = self._actor_step(batch, stored_in)
+            soft_update(self.target_actor, self.actor, c.tau)
+            soft_update(self.target_critic, self.critic, c.tau)
+        return {
+            "critic_loss": critic_loss.item() / K,
+            "actor_loss": self.last_actor_loss,
+            "q_mean": q.detach()[:N].mean().item(),
+        }
+
+    def _actor_step(self, batch: dict[str, Tensor], stored_in: Tensor) -> float:
+        """One gradient step of every actor; returns the mean of the agents' losses."""
+        c = self.config
         # Each agent's critic sees its own fresh action and the others' stored actions.
         logits = self.actor_logits(self.actor, batch, nxt=False)  # (N, b, 2)
         actor_q = self.q_with_own_action(stored_in, torch.tanh(logits), batch["action"])
@@ -212,15 +241,7 @@ class MADDPG:
         actor_loss.backward()  # type: ignore[no-untyped-call]  # (torch leaves it untyped)
         clip_grad_per_agent(self.actor, c.grad_clip)
         self.actor_opt.step()
-
-        soft_update(self.target_actor, self.actor, c.tau)
-        soft_update(self.target_critic, self.critic, c.tau)
-        self.updates += 1
-        return {
-            "critic_loss": critic_loss.item() / N,
-            "actor_loss": per_agent.mean().item(),
-            "q_mean": q.detach().mean().item(),
-        }
+        return per_agent.mean().item()
 
     def q_with_own_action(self, stored_in: Tensor, fresh: Tensor, stored: Tensor) -> Tensor:
         """(N, b) every critic i on the stored joint input (b, In) with agent i's action
@@ -230,18 +251,18 @@ class MADDPG:
         input plus (fresh_i - stored_i) through the two weight rows of its own action: the
         large joint part is computed once, without a graph, and no per-agent copy of the joint
         input is built. Gradients reach ``fresh`` only; the critics' weights get none, as the
-        actors' step must not move them.
+        actors' step must not move them. With twin critics, agent i's first critic (row i).
         """
         first, *rest = self.critic.linears()
         N = self.n_agents
         agents = torch.arange(N, device=self.device)
         with torch.no_grad():
-            pre = first(stored_in.expand(N, -1, -1))  # (N, b, H)
+            pre = torch.baddbmm(first.bias[:N], stored_in.expand(N, -1, -1), first.weight[:N])
             rows = N * self.obs_dim + 2 * agents[:, None] + torch.arange(2, device=self.device)
             own_rows = first.weight[agents[:, None], rows]  # (N, 2, H): agent i's action rows
         x = pre + torch.bmm(fresh - stored.transpose(0, 1), own_rows)
         for layer in rest:
-            x = torch.baddbmm(layer.bias.detach(), torch.relu(x), layer.weight.detach())
+            x = torch.baddbmm(layer.bias[:N].detach(), torch.relu(x), layer.weight[:N].detach())
         q: Tensor = x[..., 0]
         return q
 
@@ -262,6 +283,7 @@ class MADDPG:
             "critic_opt": self.critic_opt.state_dict(),
             "generator": self.generator.get_state(),
             "updates": self.updates,
+            "last_actor_loss": self.last_actor_loss,
         }
         if with_replay:
             state["replay"] = self.buffer.state_dict()
@@ -277,5 +299,6 @@ class MADDPG:
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.generator.set_state(state["generator"])
         self.updates = int(state["updates"])
+        self.last_actor_loss = float(state.get("last_actor_loss", 0.0))
         if "replay" in state:
             self.buffer.load_state_dict(state["replay"])
