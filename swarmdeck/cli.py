@@ -89,6 +89,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_diagnose(args: argparse.Namespace) -> int:
+    from swarmdeck.diagnose import describe, diagnose
+
+    report = diagnose(Path(args.checkpoint), args.episodes, seed=args.seed)
+    print(json.dumps(report) if args.json else describe(report))
+    return 0
+
+
 PLUGINS = "swarmdeck.commands"
 
 
@@ -144,6 +152,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.set_defaults(func=cmd_eval)
+    diag = sub.add_parser(
+        "diagnose",
+        help="a checkpoint's zone entries, and whether its critic foresaw them",
+    )
+    diag.add_argument("--checkpoint", required=True, help="a run folder written by swarmdeck train")
+    diag.add_argument("--episodes", type=int, default=1000)
+    diag.add_argument("--seed", type=int, default=777)
+    diag.add_argument("--json", action="store_true", help="print one JSON object")
+    diag.set_defaults(func=cmd_diagnose)
     rep = sub.add_parser(
         "reproduce", help="the paper's comparison -> docs/results.md", add_help=False
     )

@@ -1,0 +1,204 @@
+"""Where a trained policy flies into the threat zones, and whether its critic saw it coming.
+
+``swarmdeck diagnose --checkpoint DIR`` plays fresh episodes with the deterministic policy, one
+per environment, and looks at every zone entry (a UAV crossing into a threat zone it was
+outside of the step before: what ``tec`` counts). For each it records how long the UAV stayed
+inside and how far its nearest free target was, and it sets the learner's critic, Q(s, π(s)) of
+the entering UAV, against the discounted return that UAV then actually got, G. A critic that
+foresees an entry has Q - G before it near its bias elsewhere; one that does not overestimates
+by about the penalties the entry cost, and its actor gets no gradient away from the zone.
+"""
+
+import statistics
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from swarmdeck.algos.maddpg import MADDPG
+from swarmdeck.env import make
+from swarmdeck.env.core import UAVSwarmEnv
+from swarmdeck.evaluate import interval, load_learner
+
+#: Steps before an entry at which the critic's Q is set against the realized return.
+LAGS = (1, 3, 5, 8, 12)
+
+
+@dataclass
+class Entry:
+    """One UAV's crossing into one threat zone."""
+
+    step: int
+    """The episode step after which the UAV was first inside (0: after the first step)."""
+    uav: int
+    env: int
+    target_distance: float
+    """From the UAV to the nearest target still free, at the entry (nan: none left)."""
+    steps_inside: int = 0
+    """Steps the UAV spent inside this zone from the entry on (until it left or the episode
+    ended)."""
+
+
+@dataclass
+class Played:
+    """What ``play`` saw, step-major: T steps, B environments, N UAVs."""
+
+    entries: list[Entry]
+    q: Tensor
+    """(T, B, N) the critic's Q(s, π(s)) of every UAV (its first critic with twin critics)."""
+    reward: Tensor
+    """(T, B, N) the rewards the environment paid."""
+    live: Tensor
+    """(T, B) the environment's episode was still running at the step."""
+    episode_tec: Tensor
+    """(B,) the environment's own ``tec`` of each episode, to check the entries against."""
+
+
+def discounted_returns(reward: Tensor, live: Tensor, gamma: float) -> Tensor:
+    """(T, B, N) G_t = r_t + gamma r_{t+1} + ..., within each episode (``live`` (T, B) marks its
+    steps; a step past the episode's end is 0 and adds nothing)."""
+    returns = torch.zeros_like(reward)
+    ahead = torch.zeros_like(reward[0])
+    mask = live.to(reward.dtype)[..., None]
+    for t in range(reward.shape[0] - 1, -1, -1):
+        ahead = mask[t] * (reward[t] + gamma * ahead)
+        returns[t] = ahead
+    return returns
+
+
+@torch.no_grad()
+def play(learner: MADDPG, env: UAVSwarmEnv) -> Played:
+    """One episode in each of ``env``'s environments (built with ``auto_reset=False``) with
+    the learner's deterministic policy."""
+    B, N, K = env.n_envs, env.n_uavs, env.n_threats
+    learner.begin(B)
+    obs = env.obs
+    inside_before = torch.zeros(N, K, B, dtype=torch.bool, device=env.device)
+    running = torch.ones(B, dtype=torch.bool, device=env.device)
+    episode_tec = torch.zeros(B, device=env.device)
+    entries: list[Entry] = []
+    ongoing: dict[tuple[int, int, int], Entry] = {}
+    qs, rewards, lives = [], [], []
+    for step in range(env.config.max_steps):
+        actions = learner.act(obs)
+        out = env.step(actions)
+        batch = learner.transition(obs, actions, out)  # what the replay would store
+        joint = learner._critic_input(
+            batch["obs"].reshape(B, -1),
+            batch["action"].reshape(B, -1),
+            learner.critic_extra(batch, nxt=False),
+        )
+        qs.append(learner.critic(joint.expand(learner.n_critics, -1, -1))[:N, :, 0].T)
+        rewards.append(out.reward)
+        s = env.state  # each step makes a new state dict
+        lives.append(running.clone())
+        inside = s["in_contact"][:, :K, :] & running[None, None, :]
+        for key in list(ongoing):
+            if inside[key]:
+                ongoing[key].steps_inside += 1
+            else:
+                del ongoing[key]
+        for uav, zone, b in (inside & ~inside_before).nonzero().tolist():
+            entry = Entry(step, uav, b, _nearest_free_target(s, uav, b), steps_inside=1)
+            entries.append(entry)
+            ongoing[(uav, zone, b)] = entry
+        inside_before = inside
+        ended = out.done & running
+        if out.episode is not None and bool(ended.any()):
+            episode_tec[ended] = out.episode["tec"][ended]
+        running &= ~out.done
+        obs = out.obs
+        if not bool(running.any()):
+            break
+    return Played(entries, torch.stack(qs), torch.stack(rewards), torch.stack(lives), episode_tec)
+
+
+def _nearest_free_target(state: dict[str, Tensor], uav: int, b: int) -> float:
+    alive = state["target_alive"][:, b]
+    if not bool(alive.any()):
+        return float("nan")
+    offsets = state["target_pos"][:, :, b] - state["uav_pos"][:, uav, b, None]
+    return float(offsets.norm(dim=0)[alive].min())
+
+
+def diagnose(checkpoint: Path, episodes: int, seed: int = 777) -> dict[str, Any]:
+    """The zone entries of ``episodes`` fresh episodes of a checkpoint's policy, and its
+    critic's Q - G before them and everywhere (the report ``swarmdeck diagnose`` prints)."""
+    if episodes < 1:
+        raise ValueError(f"episodes: expected integer >= 1, got {episodes}")
+    learner, saved = load_learner(checkpoint)
+    env = make(
+        saved["scenario"], n_envs=episodes, seed=seed, auto_reset=False, **saved["env_config"]
+    )
+    played = play(learner, env)
+    returns = discounted_returns(played.reward, played.live, learner.config.gamma)
+    bias = played.q - returns
+    live = played.live[..., None].expand_as(bias)
+    entries = played.entries
+    report: dict[str, Any] = {
+        "algo": saved["algo"],
+        "scenario": saved["scenario"],
+        "episodes": episodes,
+        "seed": seed,
+        "entries": len(entries),
+        "tec": len(entries) / episodes,
+        "env_tec": float(played.episode_tec.mean()),
+        "steps_inside": _median_and_mean([e.steps_inside for e in entries]),
+        "entry_step": _median_and_mean([e.step for e in entries]),
+        "target_distance": _median_and_mean(
+            [e.target_distance for e in entries if e.target_distance == e.target_distance]
+        ),
+        "critic": {
+            "gamma": learner.config.gamma,
+            "q_minus_return": {
+                "all_steps": _median_and_mean(bias[live].tolist()),
+                **{
+                    f"{lag}_before_entry": _median_and_mean(
+                        [float(bias[e.step - lag, e.env, e.uav]) for e in entries if e.step >= lag]
+                    )
+                    for lag in LAGS
+                },
+            },
+            "return": {
+                f"{lag}_before_entry": _median_and_mean(
+                    [float(returns[e.step - lag, e.env, e.uav]) for e in entries if e.step >= lag]
+                )
+                for lag in LAGS
+            },
+        },
+    }
+    return report
+
+
+def _median_and_mean(values: list[float]) -> dict[str, float] | None:
+    """Median, mean and its 95 % interval of ``values``; None when there are none."""
+    if not values:
+        return None
+    return {"median": statistics.median(values), **interval(values)}
+
+
+def describe(report: dict[str, Any]) -> str:
+    """The report as lines of text."""
+
+    def figure(value: dict[str, float] | None, digits: int = 2) -> str:
+        if value is None:
+            return "-"
+        return f"median {value['median']:.{digits}f}, mean {value['mean']:.{digits}f}"
+
+    critic = report["critic"]
+    lines = [
+        f"{report['algo']} on {report['scenario']}: {report['entries']} zone entries in "
+        f"{report['episodes']} episodes (tec {report['tec']:.3f})",
+        f"  steps inside per entry: {figure(report['steps_inside'], 1)}",
+        f"  episode step of the entry: {figure(report['entry_step'], 0)}",
+        f"  nearest free target at the entry: {figure(report['target_distance'])}",
+        f"  critic Q - realized return G (gamma {critic['gamma']}):",
+        f"    all steps: {figure(critic['q_minus_return']['all_steps'])}",
+    ]
+    for lag in LAGS:
+        bias = critic["q_minus_return"][f"{lag}_before_entry"]
+        ret = critic["return"][f"{lag}_before_entry"]
+        lines.append(f"    {lag:2d} steps before an entry: {figure(bias)} (G {figure(ret)})")
+    return "\n".join(lines)

@@ -1,0 +1,119 @@
+"""``swarmdeck diagnose``: a policy's zone entries and its critic's Q against the realized
+return before them."""
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+import torch
+from torch import Tensor
+
+from swarmdeck.algos import CONFIGS
+from swarmdeck.algos.maddpg import MADDPG
+from swarmdeck.cli import main
+from swarmdeck.diagnose import LAGS, discounted_returns, play
+from swarmdeck.env import make
+
+
+def test_discounted_returns_stay_within_each_episode() -> None:
+    reward = torch.tensor([[[1.0], [2.0]], [[1.0], [2.0]], [[1.0], [2.0]]])  # (T=3, B=2, N=1)
+    live = torch.tensor([[True, True], [True, True], [True, False]])  # env 1 ended after t=1
+    returns = discounted_returns(reward, live, gamma=0.5)
+    assert returns[:, 0, 0].tolist() == [1 + 0.5 + 0.25, 1 + 0.5, 1.0]
+    assert returns[:, 1, 0].tolist() == [2 + 1.0, 2.0, 0.0]
+
+
+class FlyStraight(MADDPG):
+    """A learner whose policy is full speed ahead, never turning (its critic is untrained)."""
+
+    def act(self, obs: Tensor, noise_std: float = 0.0) -> Tensor:
+        actions = torch.zeros(*obs.shape[:2], 2)
+        actions[..., 0] = 1.0
+        return actions
+
+
+def test_play_finds_each_entry_where_the_environment_counts_one() -> None:
+    # Two environments. In env 0 UAV 0 flies east through a zone centred on its path; in env 1
+    # the zone lies off every UAV's path. The contact radius is 0.09 + 0.05 = 0.14, so UAV 0,
+    # starting at x = -0.3 with 0.02 per step, is inside from x > -0.14: after its 9th step
+    # (step 8), for 13-14 steps.
+    fields: dict[str, Any] = {
+        "n_threats": 1,
+        "max_steps": 40,
+        "target_max_speed": 0.0,
+        "target_min_speed": 0.0,
+    }
+    env = make("3a2o", n_envs=2, seed=0, auto_reset=False, **fields)
+    uavs = [[-0.3, 0.0], [-0.9, 0.5], [-0.9, -0.5]]
+    targets = [[0.9, 0.9], [0.9, -0.9], [0.9, 0.0]]
+    env.place(
+        uav_pos=torch.tensor([uavs, uavs]),
+        uav_heading=torch.zeros(2, 3),
+        target_pos=torch.tensor([targets, targets]),
+        threat_pos=torch.tensor([[[0.0, 0.0]], [[0.0, 0.75]]]),
+    )
+    learner = FlyStraight(CONFIGS["maddpg"](hidden=8, buffer_size=1000), env.config)
+    played = play(learner, env)
+    assert [(e.env, e.uav, e.step) for e in played.entries] == [(0, 0, 8)]
+    entry = played.entries[0]
+    assert 13 <= entry.steps_inside <= 14
+    x = -0.3 + 0.02 * 9  # where UAV 0 was at the entry
+    assert entry.target_distance == pytest.approx(0.9 - x, abs=1e-4)
+    assert played.episode_tec.tolist() == [1.0, 0.0]  # the environment's own count
+    assert played.q.shape == played.reward.shape == (40, 2, 3)
+    assert bool(played.live.all())  # both episodes ran to the step limit
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A tiny trained run of each learner."""
+    runs = {}
+    for algo in ("maddpg", "cmd-maddpg"):
+        out = tmp_path_factory.mktemp(algo)
+        argv = ["train", "--algo", algo, "--episodes", "16", "--out", str(out), "--quiet"]
+        for pair in (
+            "n_envs=8",
+            "max_steps=30",
+            "warmup_transitions=64",
+            "batch_size=32",
+            "buffer_size=2000",
+            "hidden=16",
+            "twin_critics=true",
+        ):
+            argv += ["--set", pair]
+        assert main(argv) == 0
+        runs[algo] = out
+    return runs
+
+
+@pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
+def test_the_command_line_reports_entries_and_the_critics_bias(
+    algo: str, checkpoints: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    capsys.readouterr()
+    argv = ["diagnose", "--checkpoint", str(checkpoints[algo]), "--episodes", "64", "--json"]
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["algo"] == algo
+    assert report["episodes"] == 64
+    assert report["tec"] == pytest.approx(report["env_tec"])  # its entries are tec's
+    biases = report["critic"]["q_minus_return"]
+    assert math.isfinite(biases["all_steps"]["median"])
+    assert set(biases) == {"all_steps", *(f"{lag}_before_entry" for lag in LAGS)}
+    if report["entries"] > 0:
+        assert report["steps_inside"]["mean"] >= 1
+    assert main(argv[:-1]) == 0  # and as text
+    assert "zone entries in 64 episodes" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [(["--episodes", "0"], "episodes: expected integer >= 1"), ([], "no checkpoint.pt")],
+)
+def test_bad_arguments_name_the_problem(
+    extra: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["diagnose", "--checkpoint", str(tmp_path), *extra]) == 2
+    assert message in capsys.readouterr().err
