@@ -90,6 +90,76 @@ def exploration_std(start: float, end: float, decay_fraction: float, progress: f
     return start + (end - start) * ramp(progress, decay_fraction)
 
 
+class NStepWindow:
+    """Turns the stream of one-step transitions of B parallel envs into n-step ones.
+
+    ``push`` takes one step's transitions (fields (B, ...)); once it holds ``n`` steps it
+    returns the oldest step's n-step transition: its own fields, with the ``SUMMED`` fields
+    replaced by their discounted sums over the window, cut at the step where the env's
+    episode ended (``done``), the ``next_*`` fields and ``terminated`` taken from that last
+    counted step, and ``discount`` = gamma ** (steps counted), the bootstrap's factor. The
+    flags (rare events, ``ReplayBuffer``) of the counted steps are or-ed.
+    """
+
+    SUMMED = ("reward", "zone_reward")
+
+    def __init__(self, n: int, gamma: float) -> None:
+        self.n = n
+        self.gamma = gamma
+        self.steps: list[dict[str, Tensor]] = []
+        """The held steps, oldest first: each step's fields plus ``done`` (and ``flags``)."""
+
+    def push(
+        self, batch: dict[str, Tensor], done: Tensor, flags: Tensor | None = None
+    ) -> tuple[dict[str, Tensor], Tensor | None] | None:
+        """Add one step; the oldest step's n-step transition (and flags) once ``n`` are held."""
+        step = {**batch, "done": done}
+        if flags is not None:
+            step["flags"] = flags
+        self.steps.append(step)
+        if len(self.steps) < self.n:
+            return None
+        out = self._oldest()
+        self.steps.pop(0)
+        return out
+
+    def _oldest(self) -> tuple[dict[str, Tensor], Tensor | None]:
+        first = self.steps[0]
+        dones = torch.stack([step["done"] for step in self.steps])  # (n, B)
+        # Steps counted: up to and including the first that ended the episode.
+        ended_before = torch.cumsum(dones.long(), 0) - dones.long()  # episodes ended earlier
+        counted = ended_before == 0  # (n, B)
+        last = counted.long().sum(0) - 1  # (B,) index of the last counted step
+        envs = torch.arange(dones.shape[1], device=dones.device)
+        powers = self.gamma ** torch.arange(self.n, dtype=torch.float32, device=dones.device)
+        weight = counted.to(torch.float32) * powers[:, None]  # (n, B)
+        out: dict[str, Tensor] = {}
+        for name, value in first.items():
+            if name in ("done", "flags"):
+                continue
+            if name in self.SUMMED:
+                stacked = torch.stack([step[name] for step in self.steps])
+                w = weight.reshape(*weight.shape, *([1] * (stacked.dim() - 2)))
+                out[name] = (w * stacked).sum(0)
+            elif name.startswith("next_") or name == "terminated":
+                out[name] = torch.stack([step[name] for step in self.steps])[last, envs]
+            else:
+                out[name] = value
+        out["discount"] = self.gamma ** (last + 1).to(torch.float32)
+        flags = None
+        if "flags" in first:
+            flags = (torch.stack([step["flags"] for step in self.steps]) & counted).any(0)
+        return out, flags
+
+    def state_dict(self) -> dict[str, dict[str, Tensor]]:
+        """The held steps, for checkpoints that resume exactly."""
+        return {str(i): dict(step) for i, step in enumerate(self.steps)}
+
+    def load_state_dict(self, state: dict[str, dict[str, Tensor]]) -> None:
+        """Restore what ``state_dict`` saved."""
+        self.steps = [dict(state[str(i)]) for i in range(len(state))]
+
+
 class ReplayBuffer:
     """A ring of preallocated tensors; ``add`` writes a batch of transitions, ``sample`` reads.
 

@@ -122,6 +122,16 @@ class MaddpgConfig:
         lo=1,
         hi=100,
     )
+    n_step: int = spec(
+        1,
+        "Steps of real reward in each critic target before it bootstraps (n-step returns): "
+        "the replay stores each transition with the discounted reward of the next n steps, "
+        "cut at the episode's end, and the critic's target is that sum plus gamma^n times the "
+        "target critic's value n steps on. Off-policy without correction: the n steps were "
+        "taken by the policy that collected them. 1: one-step targets (the paper's).",
+        lo=1,
+        hi=50,
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")

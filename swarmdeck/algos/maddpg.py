@@ -16,6 +16,7 @@ from torch import Tensor, nn
 
 from swarmdeck.algos.common import (
     BatchedMLP,
+    NStepWindow,
     ReplayBuffer,
     clip_grad_per_agent,
     soft_update,
@@ -60,6 +61,8 @@ class MADDPG:
         self.buffer = ReplayBuffer(
             config.buffer_size, specs, self.device, flagged_share=config.zone_replay_share
         )
+        self.window = NStepWindow(config.n_step, config.gamma) if config.n_step > 1 else None
+        """Holds the last n - 1 steps until their n-step transitions are complete."""
         self.updates = 0
         self.last_actor_loss = 0.0
         """The actor loss of the latest actor step (``policy_delay`` skips some updates')."""
@@ -104,6 +107,8 @@ class MADDPG:
             "terminated": (),
             # The zone penalties' share of the reward, kept apart for the curriculum.
             **({"zone_reward": (N,)} if config.zone_penalty_ramp > 0 else {}),
+            # n-step transitions: gamma ** (steps summed), the factor of the bootstrap.
+            **({"discount": ()} if config.n_step > 1 else {}),
         }
 
     @classmethod
@@ -146,7 +151,13 @@ class MADDPG:
         flags = None
         if self.config.zone_replay_share > 0:  # some UAV paid a zone term (both are <= 0)
             flags = (zone_terms(out.reward_terms) != 0).any(1)
-        self.buffer.add(self.transition(obs, actions, out), flags)
+        batch = self.transition(obs, actions, out)
+        if self.window is not None:
+            ready = self.window.push(batch, out.done, flags)
+            if ready is None:
+                return
+            batch, flags = ready
+        self.buffer.add(batch, flags)
 
     def transition(self, obs: Tensor, actions: Tensor, out: StepOutput) -> dict[str, Tensor]:
         """One step's transitions as replay fields, each (B, ...)."""
@@ -205,7 +216,8 @@ class MADDPG:
             if K > N:  # clipped double Q: the smaller of each agent's two
                 next_q = torch.minimum(next_q[:N], next_q[N:])
             alive = 1.0 - batch["terminated"]
-            y = self.training_reward(batch).T + c.gamma * alive * next_q  # (N, b)
+            discount = batch.get("discount", c.gamma)
+            y = self.training_reward(batch).T + discount * alive * next_q  # (N, b)
 
         extra = self.critic_extra(batch, nxt=False)
         taken = batch["action"].reshape(b, -1)
@@ -287,6 +299,8 @@ class MADDPG:
         }
         if with_replay:
             state["replay"] = self.buffer.state_dict()
+            if self.window is not None:
+                state["n_step_window"] = self.window.state_dict()
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -302,3 +316,5 @@ class MADDPG:
         self.last_actor_loss = float(state.get("last_actor_loss", 0.0))
         if "replay" in state:
             self.buffer.load_state_dict(state["replay"])
+        if self.window is not None and "n_step_window" in state:
+            self.window.load_state_dict(state["n_step_window"])
