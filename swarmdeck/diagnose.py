@@ -85,12 +85,7 @@ def play(learner: MADDPG, env: UAVSwarmEnv) -> Played:
         actions = learner.act(obs)
         out = env.step(actions)
         batch = learner.transition(obs, actions, out)  # what the replay would store
-        joint = learner._critic_input(
-            batch["obs"].reshape(B, -1),
-            batch["action"].reshape(B, -1),
-            learner.critic_extra(batch, nxt=False),
-        )
-        qs.append(learner.critic(joint.expand(learner.n_critics, -1, -1))[:N, :, 0].T)
+        qs.append(learner.critic_q(batch).T)
         rewards.append(out.reward)
         s = env.state  # each step makes a new state dict
         lives.append(running.clone())

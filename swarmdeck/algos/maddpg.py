@@ -278,6 +278,19 @@ class MADDPG:
         q: Tensor = x[..., 0]
         return q
 
+    @torch.no_grad()
+    def critic_q(self, batch: dict[str, Tensor]) -> Tensor:
+        """(N, b) each agent's critic (the first of its two with ``twin_critics``) on the
+        stored observations and actions of ``batch``, replay fields as ``transition`` makes."""
+        b = batch["obs"].shape[0]
+        joint = self._critic_input(
+            batch["obs"].reshape(b, -1),
+            batch["action"].reshape(b, -1),
+            self.critic_extra(batch, nxt=False),
+        )
+        q: Tensor = self.critic(joint.expand(self.n_critics, -1, -1))[: self.n_agents, :, 0]
+        return q
+
     @staticmethod
     def _critic_input(obs: Tensor, actions: Tensor, extra: Tensor | None) -> Tensor:
         parts = [obs, actions] if extra is None else [obs, actions, extra]

@@ -159,3 +159,20 @@ def test_a_policy_delay_moves_the_actors_and_targets_every_second_update_only() 
     assert moved_at["critic"] == [True] * 4
     for name in ("actor", "target_actor", "target_critic"):
         assert moved_at[name] == [False, True, False, True], name
+
+
+def test_the_reported_q_is_each_uavs_first_critic() -> None:
+    learner = _learner(twin_critics=True)
+    env = make("3a2o", n_envs=4, seed=3)
+    actions = torch.rand(4, 3, 2) * 2 - 1
+    batch = learner.transition(env.obs, actions, env.step(actions))
+    before = learner.critic_q(batch)
+    assert before.shape == (3, 4)
+    N = learner.n_agents
+    last = learner.critic.linears()[-1].bias
+    with torch.no_grad():
+        last[N:] += 5.0  # the second critics
+    torch.testing.assert_close(learner.critic_q(batch), before)
+    with torch.no_grad():
+        last[:N] += 5.0  # the first
+    torch.testing.assert_close(learner.critic_q(batch), before + 5.0)
