@@ -119,10 +119,18 @@ def test_smoke_run_through_the_command_line(
         ("maddpg", {"zone_penalty_ramp": 0.5}),
         ("cmd-maddpg", {"zone_replay_share": 0.25}),
         ("cmd-maddpg", {"shared_actor": True}),
-        ("maddpg", {"twin_critics": True, "target_noise": 0.2, "policy_delay": 2}),
-        ("cmd-maddpg", {"twin_critics": True, "policy_delay": 3}),
-        ("maddpg", {"n_step": 3}),
-        ("cmd-maddpg", {"n_step": 4, "zone_replay_share": 0.25, "zone_penalty_ramp": 0.5}),
+        # TD3's options with n-step targets (whose window the checkpoint must keep).
+        ("maddpg", {"twin_critics": True, "target_noise": 0.2, "policy_delay": 2, "n_step": 3}),
+        (
+            "cmd-maddpg",
+            {
+                "twin_critics": True,
+                "policy_delay": 3,
+                "n_step": 4,
+                "zone_replay_share": 0.25,
+                "zone_penalty_ramp": 0.5,
+            },
+        ),
     ],
 )
 def test_resumed_run_equals_an_uninterrupted_one(
