@@ -223,7 +223,8 @@ class MADDPG:
         taken = batch["action"].reshape(b, -1)
         stored_in = self._critic_input(obs_joint, taken, extra)
         q = self.critic(stored_in.expand(K, -1, -1))[..., 0]  # (K, b)
-        critic_loss = (q - y.repeat(K // N, 1)).square().mean(1).sum()
+        # (K, b) as (critics per agent, N, b): each agent's critics against its one target.
+        critic_loss = (q.view(-1, N, b) - y).square().mean(-1).sum()
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         clip_grad_per_agent(self.critic, c.grad_clip)

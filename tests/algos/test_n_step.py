@@ -7,6 +7,7 @@ from swarmdeck.algos import CONFIGS
 from swarmdeck.algos.common import NStepWindow
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.env import make, scenario_config
+from swarmdeck.env.core import UAVSwarmEnv
 
 
 def _step(
@@ -63,6 +64,14 @@ def test_flags_count_only_the_steps_of_the_same_episode() -> None:
     assert flags.tolist() == [False, True]  # env 0's flagged step is the next episode's
 
 
+def _store_random_steps(learner: MADDPG, env: UAVSwarmEnv, steps: int) -> None:
+    """Step ``env`` with random actions and store each step's transitions in ``learner``."""
+    for _ in range(steps):
+        actions = torch.rand(env.n_envs, env.n_uavs, 2) * 2 - 1
+        obs = env.obs
+        learner.store(obs, actions, env.step(actions))
+
+
 def _learner(n_step: int, seed: int = 2) -> MADDPG:
     config = CONFIGS["maddpg"](hidden=8, buffer_size=1000, batch_size=32, n_step=n_step)
     return MADDPG(config, scenario_config("3a2o", max_steps=6), seed=seed)
@@ -72,12 +81,8 @@ def _learner(n_step: int, seed: int = 2) -> MADDPG:
 def test_the_replay_holds_each_step_once_its_n_steps_are_complete(n_step: int) -> None:
     learner = _learner(n_step)
     env = make("3a2o", n_envs=5, seed=2, max_steps=6)
-    obs = env.obs
     for t in range(10):
-        actions = torch.rand(5, 3, 2) * 2 - 1
-        out = env.step(actions)
-        learner.store(obs, actions, out)
-        obs = out.obs
+        _store_random_steps(learner, env, 1)
         assert learner.buffer.size == 5 * max(0, t + 2 - n_step)
     assert ("discount" in learner.buffer.data) == (n_step > 1)
     if n_step > 1:  # episodes of 6 steps: a window starting at step 3-5 is cut at the end
@@ -91,13 +96,7 @@ def test_the_critic_target_bootstraps_with_the_stored_discount() -> None:
     """On the same replayed transitions, a stored discount of gamma gives the one-step
     learner's update, and a discount of 0 the update of transitions that all terminated."""
     one = _learner(1)
-    env = make("3a2o", n_envs=8, seed=2, max_steps=6)
-    obs = env.obs
-    for _ in range(6):
-        actions = torch.rand(8, 3, 2) * 2 - 1
-        out = env.step(actions)
-        one.store(obs, actions, out)
-        obs = out.obs
+    _store_random_steps(one, make("3a2o", n_envs=8, seed=2, max_steps=6), 6)
 
     def critic_loss(learner: MADDPG) -> float:
         return learner.update()["critic_loss"]
