@@ -132,6 +132,15 @@ class MaddpgConfig:
         lo=1,
         hi=50,
     )
+    symmetry_augment: bool = spec(
+        False,
+        "Train on every sampled transition seen through a random symmetry of the battlefield: "
+        "one of the square arena's 8 rotations and reflections and a random renumbering of "
+        "the threat zones, applied to the observations, next observations and actions (the "
+        "rewards are unchanged). Multiplies the rare states before a zone entry by up to "
+        "8 x K!. MADDPG only: CMD-MADDPG's stored memories cannot be rewritten so. False: "
+        "the transitions as collected (the paper's).",
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
@@ -165,6 +174,14 @@ class CmdMaddpgConfig(MaddpgConfig):
     delta_speed: float = spec(
         0.007, "The δ estimator's prior target speed per step (in arena units).", lo=1e-5, hi=1.0
     )
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.symmetry_augment:
+            raise ValueError(
+                "symmetry_augment: not supported by cmd-maddpg (the shared memories its replay "
+                "stores cannot be rewritten through a symmetry); use it with maddpg"
+            )
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from swarmdeck.algos.augment import SymmetryAugment
 from swarmdeck.algos.common import (
     BatchedMLP,
     NStepWindow,
@@ -63,6 +64,9 @@ class MADDPG:
         )
         self.window = NStepWindow(config.n_step, config.gamma) if config.n_step > 1 else None
         """Holds the last n - 1 steps until their n-step transitions are complete."""
+        self.augment = (
+            SymmetryAugment(env_config, self.device) if config.symmetry_augment else None
+        )
         self.updates = 0
         self.last_actor_loss = 0.0
         """The actor loss of the latest actor step (``policy_delay`` skips some updates')."""
@@ -193,6 +197,8 @@ class MADDPG:
         c = self.config
         N, K = self.n_agents, self.n_critics
         batch = self.buffer.sample(c.batch_size, self.generator)
+        if self.augment is not None:
+            batch = self.augment(batch, self.generator)
         b = c.batch_size
         obs_joint = batch["obs"].reshape(b, -1)
         next_joint = batch["next_obs"].reshape(b, -1)
