@@ -193,6 +193,7 @@ def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str
     while episodes < c.episodes and not reporter.should_stop():
         std = exploration_std(c.noise_start, c.noise_end, c.noise_decay, episodes / c.episodes)
         learner.zone_penalty_scale = ramp(episodes / c.episodes, c.zone_penalty_ramp)
+        learner.priority_beta = c.priority_beta + (1.0 - c.priority_beta) * episodes / c.episodes
         actions = learner.act(obs, std)
         out = env.step(actions)
         learner.store(obs, actions, out)

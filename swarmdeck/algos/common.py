@@ -160,13 +160,21 @@ class NStepWindow:
         self.steps = [dict(state[str(i)]) for i in range(len(state))]
 
 
+#: Added to every |TD error| before it becomes a priority, so that none is never drawn.
+PRIORITY_EPS = 1e-3
+
+
 class ReplayBuffer:
     """A ring of preallocated tensors; ``add`` writes a batch of transitions, ``sample`` reads.
 
     ``specs`` maps each field to the shape of one transition's value (e.g. obs: (N, D)).
     With ``flagged_share`` > 0 the ring also keeps the positions of the transitions ``add``
     was told are flagged (rare events, such as a UAV meeting a threat zone), and ``sample``
-    draws that share of each batch from them, the rest uniformly from all.
+    draws that share of each batch from them, the rest uniformly from all. With
+    ``priority_exponent`` α > 0 it is a prioritized replay (Schaul et al. 2016):
+    ``sample_prioritized`` draws transition i with probability p_i / Σ p, p_i = (|TD error|
+    + ``PRIORITY_EPS``)^α as last reported by ``update_priorities`` (a new transition enters
+    at the largest p seen), and returns the importance weights that undo the skew.
     """
 
     def __init__(
@@ -175,6 +183,7 @@ class ReplayBuffer:
         specs: dict[str, tuple[int, ...]],
         device: torch.device,
         flagged_share: float = 0.0,
+        priority_exponent: float = 0.0,
     ) -> None:
         self.capacity = capacity
         self.device = device
@@ -194,6 +203,10 @@ class ReplayBuffer:
         )
         self.first_flag = 0
         self.flag_count = 0
+        self.priority_exponent = priority_exponent
+        self.priorities = torch.zeros(capacity, device=device) if priority_exponent > 0 else None
+        """Each row's p_i = (|TD error| + eps)^α (prioritized replay only)."""
+        self.max_priority = 1.0
 
     @property
     def flagged(self) -> int:
@@ -207,6 +220,8 @@ class ReplayBuffer:
         index = (self.cursor + torch.arange(n, device=self.device)) % self.capacity
         for name, store in self.data.items():
             store[index] = batch[name].to(store.dtype)
+        if self.priorities is not None:
+            self.priorities[index] = self.max_priority
         self.cursor = (self.cursor + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
         if self.flag_ids is not None:
@@ -241,6 +256,28 @@ class ReplayBuffer:
             index[:n_flagged] = self.flag_ids[slots] % self.capacity
         return {name: store[index] for name, store in self.data.items()}
 
+    def sample_prioritized(
+        self, batch_size: int, generator: torch.Generator, beta: float
+    ) -> tuple[dict[str, Tensor], Tensor, Tensor]:
+        """``batch_size`` transitions drawn with replacement in proportion to their
+        priorities, their rows, and their importance weights (size P(i))^-β over the largest
+        any stored row could have, so that each is at most 1."""
+        assert self.priorities is not None
+        p = self.priorities[: self.size].to(torch.float64)
+        cdf = p.cumsum(0)
+        total = cdf[-1]
+        u = torch.rand(batch_size, generator=generator, device=self.device, dtype=torch.float64)
+        index = torch.searchsorted(cdf, u * total).clamp_(max=self.size - 1)
+        weight = (p[index] / p.min()).pow(-beta).to(torch.float32)
+        return {name: store[index] for name, store in self.data.items()}, index, weight
+
+    def update_priorities(self, index: Tensor, td_error: Tensor) -> None:
+        """Set rows ``index`` to the priority of their latest |TD errors| (same shape)."""
+        assert self.priorities is not None
+        p = (td_error.abs() + PRIORITY_EPS).pow(self.priority_exponent)
+        self.priorities[index] = p.to(self.priorities.dtype)
+        self.max_priority = max(self.max_priority, float(p.max()))
+
     def state_dict(self) -> dict[str, object]:
         """The stored transitions, for checkpoints that resume exactly: the ring's own
         tensors, whole, not copies. A copy of the used rows would double the replay's memory
@@ -259,6 +296,8 @@ class ReplayBuffer:
                 "count": self.flag_count,
                 "ids": self.flag_ids,
             }
+        if self.priorities is not None:
+            state["priorities"] = {"values": self.priorities, "max": self.max_priority}
         return state
 
     def load_state_dict(self, state: dict[str, object]) -> None:
@@ -279,3 +318,12 @@ class ReplayBuffer:
             self.added, self.first_flag = int(flags["added"]), int(flags["first"])
             self.flag_count = int(flags["count"])
             self.flag_ids.copy_(flags["ids"])
+        if self.priorities is not None:
+            priorities = state.get("priorities")
+            if not isinstance(priorities, dict):
+                raise ValueError(
+                    "priority_replay: the checkpoint's replay was saved without priorities "
+                    "(trained with priority_replay=0)"
+                )
+            self.priorities[: self.size] = priorities["values"][: self.size]
+            self.max_priority = float(priorities["max"])

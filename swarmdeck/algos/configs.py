@@ -132,6 +132,23 @@ class MaddpgConfig:
         lo=1,
         hi=50,
     )
+    priority_replay: float = spec(
+        0.0,
+        "Exponent α of prioritized replay (Schaul et al. 2016): each update draws transition "
+        "i with probability proportional to (|TD error| + 0.001)^α, its TD error as last "
+        "computed (the largest of its UAVs' critics'; a new transition enters at the largest "
+        "priority seen), and weighs its critic loss by the importance weight that undoes the "
+        "skew. 0: uniform draws (the paper's); 0.6 is PER's. Not with zone_replay_share.",
+        lo=0.0,
+        hi=1.0,
+    )
+    priority_beta: float = spec(
+        0.4,
+        "Exponent β of prioritized replay's importance weights at the start of training, "
+        "raised linearly to 1 (full correction) by its end.",
+        lo=0.0,
+        hi=1.0,
+    )
     symmetry_augment: bool = spec(
         False,
         "Train on every sampled transition seen through a random symmetry of the battlefield: "
@@ -148,6 +165,11 @@ class MaddpgConfig:
 
     def __post_init__(self) -> None:
         validate_fields(self)
+        if self.priority_replay > 0 and self.zone_replay_share > 0:
+            raise ValueError(
+                "priority_replay: cannot be combined with zone_replay_share (both choose "
+                "what each batch draws); set one of them to 0"
+            )
 
     def env_overrides(self) -> dict[str, Any]:
         """The environment fields this algorithm sets (its reward mode)."""

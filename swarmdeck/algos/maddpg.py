@@ -60,19 +60,23 @@ class MADDPG:
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
         specs = self.replay_specs(config, env_config)
         self.buffer = ReplayBuffer(
-            config.buffer_size, specs, self.device, flagged_share=config.zone_replay_share
+            config.buffer_size,
+            specs,
+            self.device,
+            flagged_share=config.zone_replay_share,
+            priority_exponent=config.priority_replay,
         )
         self.window = NStepWindow(config.n_step, config.gamma) if config.n_step > 1 else None
         """Holds the last n - 1 steps until their n-step transitions are complete."""
-        self.augment = (
-            SymmetryAugment(env_config, self.device) if config.symmetry_augment else None
-        )
+        self.augment = SymmetryAugment(env_config, self.device) if config.symmetry_augment else None
         self.updates = 0
         self.last_actor_loss = 0.0
         """The actor loss of the latest actor step (``policy_delay`` skips some updates')."""
         self.zone_penalty_scale = 1.0
         """The share of the zone penalties the updates train on (``zone_penalty_ramp``); the
         training loop sets it from its progress."""
+        self.priority_beta = config.priority_beta
+        """Prioritized replay's importance exponent now; the training loop raises it."""
 
     # ----------------------------------------------------------- ALGO LOGIC: the actor
     def build_actor(self) -> nn.Module:
@@ -121,7 +125,8 @@ class MADDPG:
         specs = cls.replay_specs(config, env_config)
         per_transition = 4 * sum(math.prod(shape) for shape in specs.values())
         flag_ring = 8 if config.zone_replay_share > 0 else 0  # int64 positions of flagged ones
-        return config.buffer_size * (per_transition + flag_ring)
+        priority = 4 if config.priority_replay > 0 else 0
+        return config.buffer_size * (per_transition + flag_ring + priority)
 
     # ----------------------------------------------------------------------- acting
     def begin(self, n_envs: int) -> None:
@@ -196,7 +201,13 @@ class MADDPG:
         of every actor (eq. 10) and the target networks."""
         c = self.config
         N, K = self.n_agents, self.n_critics
-        batch = self.buffer.sample(c.batch_size, self.generator)
+        weight: Tensor | None = None
+        if self.buffer.priorities is not None:
+            batch, rows, weight = self.buffer.sample_prioritized(
+                c.batch_size, self.generator, self.priority_beta
+            )
+        else:
+            batch = self.buffer.sample(c.batch_size, self.generator)
         if self.augment is not None:
             batch = self.augment(batch, self.generator)
         b = c.batch_size
@@ -230,7 +241,12 @@ class MADDPG:
         stored_in = self._critic_input(obs_joint, taken, extra)
         q = self.critic(stored_in.expand(K, -1, -1))[..., 0]  # (K, b)
         # (K, b) as (critics per agent, N, b): each agent's critics against its one target.
-        critic_loss = (q.view(-1, N, b) - y).square().mean(-1).sum()
+        td = q.view(-1, N, b) - y
+        if weight is None:
+            critic_loss = td.square().mean(-1).sum()
+        else:  # prioritized: importance-weighted, and the batch's priorities refreshed
+            critic_loss = (weight * td.square()).mean(-1).sum()
+            self.buffer.update_priorities(rows, td.detach().abs().amax((0, 1)))
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         clip_grad_per_agent(self.critic, c.grad_clip)

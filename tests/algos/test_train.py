@@ -119,8 +119,18 @@ def test_smoke_run_through_the_command_line(
         ("maddpg", {"zone_penalty_ramp": 0.5}),
         ("cmd-maddpg", {"zone_replay_share": 0.25}),
         ("cmd-maddpg", {"shared_actor": True}),
-        # TD3's options with n-step targets (whose window the checkpoint must keep).
-        ("maddpg", {"twin_critics": True, "target_noise": 0.2, "policy_delay": 2, "n_step": 3}),
+        # TD3's options with n-step targets (whose window the checkpoint must keep)
+        # (and prioritized replay, whose priorities the checkpoint must keep).
+        (
+            "maddpg",
+            {
+                "twin_critics": True,
+                "target_noise": 0.2,
+                "policy_delay": 2,
+                "n_step": 3,
+                "priority_replay": 0.6,
+            },
+        ),
         (
             "cmd-maddpg",
             {
