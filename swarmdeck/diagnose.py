@@ -24,6 +24,8 @@ from swarmdeck.evaluate import interval, load_learner
 
 #: Steps before an entry at which the critic's Q is set against the realized return.
 LAGS = (1, 3, 5, 8, 12)
+#: Steps into a zone (the UAV inside for that many steps already) at which it is too.
+INSIDE = (1, 3, 5)
 
 
 @dataclass
@@ -162,9 +164,49 @@ def diagnose(checkpoint: Path, episodes: int, seed: int = 777) -> dict[str, Any]
                 )
                 for lag in LAGS
             },
+            **_inside(played, bias, returns, learner.config.gamma),
         },
     }
     return report
+
+
+def _inside(
+    played: Played, bias: Tensor, returns: Tensor, gamma: float
+) -> dict[str, dict[str, dict[str, float] | None]]:
+    """Q - G, G, and the critic's own one-step error Q_t - (r_t + gamma Q_t+1) at the
+    observations k steps into a zone (``INSIDE``), for the entries that stayed that long.
+
+    Row t of ``played`` holds the observation before step t, so the UAV of an entry at step
+    ``e.step`` has been inside for k steps at row ``e.step + k`` when ``e.steps_inside >= k``;
+    the one-step error needs row t + 1 in the episode too."""
+    T = played.q.shape[0]
+    at: dict[int, list[Entry]] = {
+        k: [e for e in played.entries if e.steps_inside >= k and e.step + k < T] for k in INSIDE
+    }
+
+    def td(e: Entry, t: int) -> float | None:
+        if t + 1 >= T or not bool(played.live[t + 1, e.env]):
+            return None
+        q, r, q_next = (
+            float(x[i, e.env, e.uav])
+            for x, i in ((played.q, t), (played.reward, t), (played.q, t + 1))
+        )
+        return q - (r + gamma * q_next)
+
+    errors = {k: [v for e in at[k] if (v := td(e, e.step + k)) is not None] for k in INSIDE}
+    return {
+        "q_minus_return_inside": {
+            f"{k}_inside": _median_and_mean([float(bias[e.step + k, e.env, e.uav]) for e in at[k]])
+            for k in INSIDE
+        },
+        "return_inside": {
+            f"{k}_inside": _median_and_mean(
+                [float(returns[e.step + k, e.env, e.uav]) for e in at[k]]
+            )
+            for k in INSIDE
+        },
+        "td_error_inside": {f"{k}_inside": _median_and_mean(errors[k]) for k in INSIDE},
+    }
 
 
 def _median_and_mean(values: list[float]) -> dict[str, float] | None:
@@ -196,4 +238,11 @@ def describe(report: dict[str, Any]) -> str:
         bias = critic["q_minus_return"][f"{lag}_before_entry"]
         ret = critic["return"][f"{lag}_before_entry"]
         lines.append(f"    {lag:2d} steps before an entry: {figure(bias)} (G {figure(ret)})")
+    for k in INSIDE:
+        key = f"{k}_inside"
+        lines.append(
+            f"    {k:2d} steps inside a zone: {figure(critic['q_minus_return_inside'][key])} "
+            f"(G {figure(critic['return_inside'][key])}; one-step error Q - (r + gamma Q') "
+            f"{figure(critic['td_error_inside'][key])})"
+        )
     return "\n".join(lines)

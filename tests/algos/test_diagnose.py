@@ -13,7 +13,7 @@ from torch import Tensor
 from swarmdeck.algos import CONFIGS
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.cli import main
-from swarmdeck.diagnose import LAGS, discounted_returns, play
+from swarmdeck.diagnose import INSIDE, LAGS, Entry, Played, _inside, discounted_returns, play
 from swarmdeck.env import make
 
 
@@ -23,6 +23,36 @@ def test_discounted_returns_stay_within_each_episode() -> None:
     returns = discounted_returns(reward, live, gamma=0.5)
     assert returns[:, 0, 0].tolist() == [1 + 0.5 + 0.25, 1 + 0.5, 1.0]
     assert returns[:, 1, 0].tolist() == [2 + 1.0, 2.0, 0.0]
+
+
+def test_the_rows_inside_a_zone_are_those_after_the_entry_while_it_lasts() -> None:
+    T = 10
+    q = torch.arange(T, dtype=torch.float32).reshape(T, 1, 1) * -1.0  # Q_t = -t
+    reward = torch.full((T, 1, 1), -4.0)
+    live = torch.ones(T, 1, dtype=torch.bool)
+    live[8:] = False  # the episode ended after step 7
+    entries = [Entry(step=2, uav=0, env=0, target_distance=0.5, steps_inside=4)]
+    played = Played(entries, q, reward, live, torch.tensor([1.0]))
+    returns = discounted_returns(reward, live, gamma=0.5)
+    report = _inside(played, q - returns, returns, gamma=0.5)
+    assert set(report["td_error_inside"]) == {f"{k}_inside" for k in INSIDE}
+
+    def median(part: str, key: str) -> float:
+        value = report[part][key]
+        assert value is not None
+        return value["median"]
+
+    # 1 step inside: row 3 (the observation after step 2, the entering step).
+    assert median("q_minus_return_inside", "1_inside") == pytest.approx(
+        -3.0 - float(returns[3, 0, 0])
+    )
+    assert median("td_error_inside", "1_inside") == pytest.approx(-3.0 - (-4.0 - 2.0))
+    assert median("return_inside", "3_inside") == pytest.approx(float(returns[5, 0, 0]))
+    assert report["q_minus_return_inside"]["5_inside"] is None  # it left after 4 steps
+    played.entries[0].steps_inside = 6  # now inside through row 7, the episode's last
+    report = _inside(played, q - returns, returns, gamma=0.5)
+    assert report["q_minus_return_inside"]["5_inside"] is not None
+    assert report["td_error_inside"]["5_inside"] is None  # row 8 lies past the episode
 
 
 class FlyStraight(MADDPG):
@@ -102,6 +132,8 @@ def test_the_command_line_reports_entries_and_the_critics_bias(
     biases = report["critic"]["q_minus_return"]
     assert math.isfinite(biases["all_steps"]["median"])
     assert set(biases) == {"all_steps", *(f"{lag}_before_entry" for lag in LAGS)}
+    inside = report["critic"]["td_error_inside"]
+    assert set(inside) == {f"{k}_inside" for k in INSIDE}
     if report["entries"] > 0:
         assert report["steps_inside"]["mean"] >= 1
     assert main(argv[:-1]) == 0  # and as text
