@@ -132,6 +132,14 @@ class MaddpgConfig:
         lo=1,
         hi=50,
     )
+    zone_critic: bool = spec(
+        False,
+        "A second critic per UAV for the zones alone (reward decomposition): it learns the "
+        "discounted threat-collision and early-warning penalties, the first critic learns "
+        "the rest of the reward, and the actor follows their sum, the zones' part scaled by "
+        "the zone curriculum (zone_penalty_ramp) when there is one. False: one critic for "
+        "the whole reward (the paper's).",
+    )
     priority_replay: float = spec(
         0.0,
         "Exponent α of prioritized replay (Schaul et al. 2016): each update draws transition "

@@ -58,6 +58,12 @@ class MADDPG:
         self.target_critic = copy.deepcopy(self.critic)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
+        # ``zone_critic``: each UAV's zone penalties get a critic of their own, same input.
+        self.zone_q: BatchedMLP | None = None
+        if config.zone_critic:
+            self.zone_q = BatchedMLP(N, [critic_in, H, H, 1]).to(self.device)
+            self.target_zone_q = copy.deepcopy(self.zone_q)
+            self.zone_q_opt = torch.optim.Adam(self.zone_q.parameters(), lr=config.critic_lr)
         specs = self.replay_specs(config, env_config)
         self.buffer = ReplayBuffer(
             config.buffer_size,
@@ -114,10 +120,15 @@ class MADDPG:
             "next_obs": (N, D),
             "terminated": (),
             # The zone penalties' share of the reward, kept apart for the curriculum.
-            **({"zone_reward": (N,)} if config.zone_penalty_ramp > 0 else {}),
+            **({"zone_reward": (N,)} if cls.keeps_zone_reward(config) else {}),
             # n-step transitions: gamma ** (steps summed), the factor of the bootstrap.
             **({"discount": ()} if config.n_step > 1 else {}),
         }
+
+    @staticmethod
+    def keeps_zone_reward(config: MaddpgConfig) -> bool:
+        """Whether the replay keeps each transition's zone penalties apart from its reward."""
+        return config.zone_penalty_ramp > 0 or config.zone_critic
 
     @classmethod
     def replay_bytes(cls, config: MaddpgConfig, env_config: EnvConfig) -> int:
@@ -177,7 +188,7 @@ class MADDPG:
             "next_obs": out.next_obs,
             "terminated": out.terminated.to(torch.float32),
         }
-        if self.config.zone_penalty_ramp > 0:
+        if self.keeps_zone_reward(self.config):
             batch["zone_reward"] = self.zone_reward(out.reward_terms)
         return batch
 
@@ -189,8 +200,12 @@ class MADDPG:
     def training_reward(self, batch: dict[str, Tensor]) -> Tensor:
         """(b, N) the rewards the updates learn from: the stored ones, with the zone penalties
         at ``zone_penalty_scale`` of their size while the curriculum ramps them up. Computed
-        when sampled, so every stored transition is read at the current scale."""
+        when sampled, so every stored transition is read at the current scale. With
+        ``zone_critic``, the reward without the zone penalties, which the zone critic learns
+        (the scale then applies where the actor adds the two critics up)."""
         reward = batch["reward"]
+        if self.zone_q is not None:
+            return reward - batch["zone_reward"]
         if "zone_reward" in batch and self.zone_penalty_scale < 1.0:
             reward = reward - (1.0 - self.zone_penalty_scale) * batch["zone_reward"]
         return reward
@@ -244,31 +259,64 @@ class MADDPG:
         td = q.view(-1, N, b) - y
         if weight is None:
             critic_loss = td.square().mean(-1).sum()
-        else:  # prioritized: importance-weighted, and the batch's priorities refreshed
+        else:  # prioritized: importance-weighted
             critic_loss = (weight * td.square()).mean(-1).sum()
-            self.buffer.update_priorities(rows, td.detach().abs().amax((0, 1)))
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         clip_grad_per_agent(self.critic, c.grad_clip)
         self.critic_opt.step()
+
+        zone_td = self._zone_critic_step(batch, next_in, stored_in, weight)
+        if weight is not None:  # prioritized: the batch's priorities refreshed
+            largest = td.detach().abs().amax((0, 1))
+            if zone_td is not None:
+                largest = torch.maximum(largest, zone_td.abs().amax(0))
+            self.buffer.update_priorities(rows, largest)
 
         self.updates += 1
         if self.updates % c.policy_delay == 0:
             self.last_actor_loss = self._actor_step(batch, stored_in)
             soft_update(self.target_actor, self.actor, c.tau)
             soft_update(self.target_critic, self.critic, c.tau)
+            if self.zone_q is not None:
+                soft_update(self.target_zone_q, self.zone_q, c.tau)
         return {
             "critic_loss": critic_loss.item() / K,
             "actor_loss": self.last_actor_loss,
             "q_mean": q.detach()[:N].mean().item(),
         }
 
+    def _zone_critic_step(
+        self, batch: dict[str, Tensor], next_in: Tensor, stored_in: Tensor, weight: Tensor | None
+    ) -> Tensor | None:
+        """One gradient step of the zone critics (``zone_critic``) toward the zone penalties
+        plus their discounted value one step on; returns their errors (N, b), or None."""
+        if self.zone_q is None:
+            return None
+        c, N = self.config, self.n_agents
+        with torch.no_grad():
+            next_q = self.target_zone_q(next_in.expand(N, -1, -1))[..., 0]
+            alive = 1.0 - batch["terminated"]
+            y = batch["zone_reward"].T + batch.get("discount", c.gamma) * alive * next_q
+        td: Tensor = self.zone_q(stored_in.expand(N, -1, -1))[..., 0] - y
+        squared = td.square() if weight is None else weight * td.square()
+        loss: Tensor = squared.mean(-1).sum()
+        self.zone_q_opt.zero_grad(set_to_none=True)
+        loss.backward()  # type: ignore[no-untyped-call]  # (torch leaves it untyped)
+        clip_grad_per_agent(self.zone_q, c.grad_clip)
+        self.zone_q_opt.step()
+        return td.detach()
+
     def _actor_step(self, batch: dict[str, Tensor], stored_in: Tensor) -> float:
         """One gradient step of every actor; returns the mean of the agents' losses."""
         c = self.config
         # Each agent's critic sees its own fresh action and the others' stored actions.
         logits = self.actor_logits(self.actor, batch, nxt=False)  # (N, b, 2)
-        actor_q = self.q_with_own_action(stored_in, torch.tanh(logits), batch["action"])
+        fresh = torch.tanh(logits)
+        actor_q = self.q_with_own_action(stored_in, fresh, batch["action"])
+        if self.zone_q is not None:  # the zones' value, at the curriculum's current share
+            zone_q = self.q_with_own_action(stored_in, fresh, batch["action"], self.zone_q)
+            actor_q = actor_q + self.zone_penalty_scale * zone_q
         per_agent = -actor_q.mean(1) + c.action_reg * logits.square().mean((1, 2))  # (N,)
         # Separate actors: each its own loss. One shared actor: the agents' mean gradient.
         actor_loss = per_agent.mean() if c.shared_actor else per_agent.sum()
@@ -278,9 +326,12 @@ class MADDPG:
         self.actor_opt.step()
         return per_agent.mean().item()
 
-    def q_with_own_action(self, stored_in: Tensor, fresh: Tensor, stored: Tensor) -> Tensor:
-        """(N, b) every critic i on the stored joint input (b, In) with agent i's action
-        replaced by its fresh one (``fresh`` (N, b, 2), ``stored`` (b, N, 2)).
+    def q_with_own_action(
+        self, stored_in: Tensor, fresh: Tensor, stored: Tensor, critic: BatchedMLP | None = None
+    ) -> Tensor:
+        """(N, b) every critic i (of ``critic``, by default the critics) on the stored joint
+        input (b, In) with agent i's action replaced by its fresh one (``fresh`` (N, b, 2),
+        ``stored`` (b, N, 2)).
 
         The critics' first layer is linear, so agent i's pre-activation is that of the stored
         input plus (fresh_i - stored_i) through the two weight rows of its own action: the
@@ -288,7 +339,7 @@ class MADDPG:
         input is built. Gradients reach ``fresh`` only; the critics' weights get none, as the
         actors' step must not move them. With twin critics, agent i's first critic (row i).
         """
-        first, *rest = self.critic.linears()
+        first, *rest = (self.critic if critic is None else critic).linears()
         N = self.n_agents
         agents = torch.arange(N, device=self.device)
         with torch.no_grad():
@@ -312,6 +363,8 @@ class MADDPG:
             self.critic_extra(batch, nxt=False),
         )
         q: Tensor = self.critic(joint.expand(self.n_critics, -1, -1))[: self.n_agents, :, 0]
+        if self.zone_q is not None:  # the whole reward's value: the two critics' sum
+            q = q + self.zone_q(joint.expand(self.n_agents, -1, -1))[..., 0]
         return q
 
     @staticmethod
@@ -333,6 +386,10 @@ class MADDPG:
             "updates": self.updates,
             "last_actor_loss": self.last_actor_loss,
         }
+        if self.zone_q is not None:
+            state["zone_q"] = self.zone_q.state_dict()
+            state["target_zone_q"] = self.target_zone_q.state_dict()
+            state["zone_q_opt"] = self.zone_q_opt.state_dict()
         if with_replay:
             state["replay"] = self.buffer.state_dict()
             if self.window is not None:
@@ -350,6 +407,10 @@ class MADDPG:
         self.generator.set_state(state["generator"])
         self.updates = int(state["updates"])
         self.last_actor_loss = float(state.get("last_actor_loss", 0.0))
+        if self.zone_q is not None:
+            self.zone_q.load_state_dict(state["zone_q"])
+            self.target_zone_q.load_state_dict(state["target_zone_q"])
+            self.zone_q_opt.load_state_dict(state["zone_q_opt"])
         if "replay" in state:
             self.buffer.load_state_dict(state["replay"])
         if self.window is not None and "n_step_window" in state:

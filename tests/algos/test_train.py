@@ -139,6 +139,7 @@ def test_smoke_run_through_the_command_line(
                 "n_step": 4,
                 "zone_replay_share": 0.25,
                 "zone_penalty_ramp": 0.5,
+                "zone_critic": True,
             },
         ),
     ],
