@@ -45,7 +45,14 @@ VECTORS = (
 )
 
 #: Observation parts with one entry per threat zone (vectors: one x and one y per zone).
-PER_ZONE = ("threat_offsets", "threat_visible", "threat_ego_offsets", "threat_edge_distance")
+PER_ZONE = (
+    "threat_offsets",
+    "threat_visible",
+    "threat_ego_offsets",
+    "threat_edge_distance",
+    "threat_inside",
+    "threat_heading_contact",
+)
 
 
 class SymmetryAugment:

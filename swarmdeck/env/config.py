@@ -94,6 +94,15 @@ class EnvConfig:
         "outside the sensing range. The same information as threat_offsets, in the frame a "
         "steering decision needs (docs/experiments.md); appended after the other parts.",
     )
+    threat_contact_features: bool = spec(
+        False,
+        "Add to each UAV's observation, per threat zone, whether the UAV is inside it (in "
+        "contact) and how soon its current heading runs into it: 1 - d / sensing_range, with "
+        "d the distance along the heading to the zone's contact edge, 0 when the heading "
+        "misses the zone or d is beyond the sensing range; zeros outside the sensing range. "
+        "A function of threat_offsets and the heading that a small network finds hard to "
+        "compute (docs/experiments.md); appended after the other parts.",
+    )
     target_position_noise: float = spec(
         0.05,
         "Standard deviation of the Gaussian noise on the fuzzy target positions that the "

@@ -67,6 +67,8 @@ def obs_layout(config: EnvConfig) -> dict[str, slice]:
     }
     if config.threat_ego_features:
         sizes.update(threat_ego_offsets=2 * K, threat_edge_distance=K)
+    if config.threat_contact_features:
+        sizes.update(threat_inside=K, threat_heading_contact=K)
     layout, start = {}, 0
     for name, size in sizes.items():
         layout[name] = slice(start, start + size)
@@ -292,7 +294,9 @@ class StepKernel:
         captured), alive flag, is-mine flag | every threat zone's offset and visibility flag,
         zeros outside the sensing range | elapsed fraction of the episode | with
         ``threat_ego_features``, every threat zone's offset in the UAV's heading frame (ahead,
-        left) and the distance to its contact edge, zeros outside the sensing range. No target
+        left) and the distance to its contact edge, zeros outside the sensing range | with
+        ``threat_contact_features``, every threat zone's inside flag and how soon the current
+        heading meets its contact edge (``EnvConfig.threat_contact_features``). No target
         heading or speed is observed, nor any threat zone beyond the sensing range.
         """
         c = self.config
@@ -337,7 +341,28 @@ class StepKernel:
                 rows(torch.stack((ahead, left)) * scale * visible),
                 (edge * scale * visible).transpose(0, 1),
             ]
+        if c.threat_contact_features:
+            parts += self._contact_features(heading, threats, visible)
         return torch.cat(parts).permute(2, 1, 0).contiguous()
+
+    def _contact_features(self, heading: Tensor, threats: Tensor, visible: Tensor) -> list[Tensor]:
+        """(K, N, B) inside flags and heading-contact imminence (``threat_contact_features``)
+        from the headings (2, N, B) and the zones' offsets (2, N, K, B)."""
+        c = self.config
+        cos, sin = heading[:, :, None]
+        ahead = cos * threats[0] + sin * threats[1]  # (N, K, B), unscaled
+        left = cos * threats[1] - sin * threats[0]
+        reach = c.threat_radius + c.uav_radius  # the contact distance
+        inside = threats.square().sum(0) < reach**2
+        half_chord = (reach**2 - left.square()).clamp(min=0.0).sqrt()
+        hit = (left.abs() <= reach) & (ahead + half_chord > 0)  # the heading's ray meets it
+        along = (ahead - half_chord).clamp(min=0.0)  # distance to the contact edge on the ray
+        horizon = max(c.sensing_range, c.uav_max_speed)
+        soon = torch.where(hit, (1.0 - along / horizon).clamp(min=0.0), 0.0)
+        return [
+            (inside & visible).to(torch.float32).transpose(0, 1),
+            (soon * visible).transpose(0, 1),
+        ]
 
 
 def relative_positions(s: State) -> Tensor:

@@ -27,6 +27,7 @@ def world_config(ego: bool) -> EnvConfig:
         target_turn_prob=0.0,
         target_position_noise=0.0,
         threat_ego_features=ego,
+        threat_contact_features=ego,
     )
 
 
@@ -56,6 +57,7 @@ def twin_worlds(
     target_pos = first.target_pos.clone()
     target_heading = first.state["target_heading"].T.clone()
     threat_pos = first.threat_pos.clone()
+    threat_pos[: B // 2, 0] = uav_pos[: B // 2, 0] + 0.05  # half the envs: UAV 0 inside zone 0
     obs = first.place(uav_pos, heading, target_pos, target_heading, threat_pos)
     direction = transformed(g, torch.stack((heading.cos(), heading.sin()), -1))
     image = second.place(
@@ -97,7 +99,7 @@ def test_a_transition_through_a_symmetry_is_the_image_worlds_transition(
 def test_the_identity_changes_nothing_and_each_element_is_undone_by_its_inverse() -> None:
     config = world_config(ego=True)
     augment = SymmetryAugment(config, torch.device("cpu"))
-    obs = torch.randn(8, 3, augment.layout["threat_edge_distance"].stop)
+    obs = torch.randn(8, 3, augment.layout["threat_heading_contact"].stop)
     identity = torch.arange(5).expand(8, -1)
     torch.testing.assert_close(
         augment.observation(obs, torch.zeros(8, dtype=torch.long), identity), obs

@@ -108,3 +108,32 @@ def test_threat_ego_features_give_each_zone_ahead_left_and_edge_distance() -> No
     assert part(env.obs[0, 1], env, "threat_ego_offsets") == pytest.approx(
         [0.2, 0.0, -0.1, 0.0], abs=1e-6
     )
+
+
+def test_threat_contact_features_flag_the_zone_inside_and_how_soon_the_heading_meets_one() -> None:
+    # UAV 0 heads north from the origin: zone 0 dead ahead, zone 1 to its right (missed),
+    # zone 2 ahead and 0.1 to the right (met off-centre), zone 3 behind it, zone 4 too far.
+    def world(**overrides: bool) -> UAVSwarmEnv:
+        return hand_env(
+            [[0.0, 0.0], [-0.7, -0.7]],
+            [[0.8, 0.8], [-0.8, 0.8]],
+            uav_heading=[math.pi / 2, 0.0],
+            threat_pos=[[0.0, 0.3], [0.3, 0.0], [0.1, 0.3], [0.0, -0.3], [0.0, 0.6]],
+            **overrides,
+        )
+
+    env, plain = world(threat_contact_features=True), world()
+    assert env.obs_dim == plain.obs_dim + 5 * 2
+    assert torch.equal(env.obs[..., : plain.obs_dim], plain.obs)
+    reach, horizon = 0.14, 0.4  # contact distance (0.09 + 0.05), the sensing range
+    obs = env.obs[0, 0]
+    assert part(obs, env, "threat_inside") == [0.0] * 5
+    off_centre = 0.3 - math.sqrt(reach**2 - 0.1**2)
+    assert part(obs, env, "threat_heading_contact") == pytest.approx(
+        [1 - (0.3 - reach) / horizon, 0.0, 1 - off_centre / horizon, 0.0, 0.0], abs=1e-6
+    )
+    # Inside zone 0 (0.05 from its centre): flagged, and its contact is now.
+    env.place(uav_pos=torch.tensor([[[0.0, 0.25], [-0.7, -0.7]]]))
+    obs = env.obs[0, 0]
+    assert part(obs, env, "threat_inside")[:2] == [1.0, 0.0]
+    assert part(obs, env, "threat_heading_contact")[0] == pytest.approx(1.0)
