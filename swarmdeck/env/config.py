@@ -135,6 +135,14 @@ class EnvConfig:
         lo=0.0,
         hi=1e4,
     )
+    threat_entry_penalty: float = spec(
+        0.0,
+        "Penalty a UAV pays once each time it enters a threat zone (what tec counts), on top "
+        "of threat_penalty for every step inside; part of the threat_collision term. 0: "
+        "none, the paper's per-step penalty alone.",
+        lo=0.0,
+        hi=1e4,
+    )
     warning_penalty: float = spec(
         0.1,
         "Penalty per step per threat zone or teammate whose early-warning margin a UAV is "

@@ -186,7 +186,8 @@ class StepKernel:
         terms = {
             "progress": c.progress_weight * closed,
             "capture": c.capture_bonus * touching.sum(1).to(f32),
-            "threat_collision": -c.threat_penalty * contact[:, :K].sum(1).to(f32),
+            "threat_collision": -c.threat_penalty * contact[:, :K].sum(1).to(f32)
+            - c.threat_entry_penalty * new_contact[:, :K].sum(1).to(f32),
             "early_warning": -c.warning_penalty * warning.sum(1).to(f32),
             "uav_conflict": -c.conflict_penalty * contact[:, K:].sum(1).to(f32),
             "boundary": -c.boundary_penalty * boundary.to(f32),

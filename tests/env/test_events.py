@@ -24,6 +24,20 @@ def test_threat_collision_is_counted_once_per_entry_and_paid_every_step() -> Non
     assert out.episode["zone_steps"][0].item() == 3.0
 
 
+def test_an_entry_penalty_is_paid_once_on_entering_and_again_on_re_entering() -> None:
+    env = hand_env([[0.0, 0.0]], [[-0.8, -0.8]], threat_pos=[[0.1, 0.0]], threat_entry_penalty=5.0)
+    c = env.config
+    paid = [env.step(act(HOVER)).reward_terms["threat_collision"][0, 0].item() for _ in range(2)]
+    assert paid == pytest.approx([-c.threat_penalty - 5.0, -c.threat_penalty])
+    env.place(uav_pos=torch.tensor([[[0.5, 0.5]]]))  # a new episode outside, then inside
+    assert env.step(act(HOVER)).reward_terms["threat_collision"][0, 0].item() == 0.0
+    env.place(uav_pos=torch.tensor([[[0.0, 0.0]]]))
+    out = env.step(act(HOVER))
+    assert out.reward_terms["threat_collision"][0, 0].item() == pytest.approx(
+        -c.threat_penalty - 5.0
+    )
+
+
 def test_zone_steps_count_uav_steps_inside_any_zone() -> None:
     # UAV 0 sits where two zones overlap (two entries, one UAV-step per step), UAV 1 inside
     # one zone, UAV 2 in a zone's warning margin only (0.16 from its centre).
