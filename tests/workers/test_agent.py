@@ -128,7 +128,9 @@ def test_a_409_on_heartbeat_kills_training_and_skips_finish(
     wait_until(lambda: supervisor.ended, what="the supervisor to give up the run")
     assert supervisor.ended == "stale"
     assert 1 not in state.finishes
-    assert not running.agent.active()
+    # The supervisor marks its end before the agent drops it (its end callback, under the
+    # agent's lock): wait for the drop rather than race it.
+    wait_until(lambda: not running.agent.active(), what="the agent to drop the run")
 
 
 def test_a_training_process_killed_by_sigkill_fails_retryable(
