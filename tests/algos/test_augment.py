@@ -13,6 +13,7 @@ from swarmdeck.env import scenario_config
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import UAVSwarmEnv
 from swarmdeck.env.dynamics import HEADINGS
+from tests.algos.rollout import explore_and_store
 
 B = 64
 
@@ -123,12 +124,7 @@ def test_the_learner_trains_on_rewritten_batches_and_rewards_stay() -> None:
     learner = LEARNERS["maddpg"](config, env_config)
     assert isinstance(learner.augment, SymmetryAugment)
     env = UAVSwarmEnv(env_config, n_envs=16, seed=0)
-    obs = env.obs
-    for _ in range(4):
-        actions = learner.act(obs, noise_std=0.5)
-        out = env.step(actions)
-        learner.store(obs, actions, out)
-        obs = out.obs
+    explore_and_store(learner, env, steps=4, noise_std=0.5)
     seen: list[tuple[dict[str, Tensor], dict[str, Tensor]]] = []
     rewrite = learner.augment
 

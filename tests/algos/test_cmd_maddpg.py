@@ -8,6 +8,7 @@ import torch
 from swarmdeck.algos.cmd_maddpg import CMDMADDPG, HeadingEstimator, MemoryActor
 from swarmdeck.algos.configs import CmdMaddpgConfig
 from swarmdeck.env import make, scenario_config
+from tests.algos.rollout import explore_and_store
 
 
 def small_config(**overrides: object) -> CmdMaddpgConfig:
@@ -140,12 +141,7 @@ def test_critic_gets_delta_features_and_update_runs() -> None:
     env = make("3a2o", n_envs=4, seed=0)
     learner = CMDMADDPG(small_config(), env.config, seed=0)
     learner.begin(4)
-    obs = env.obs
-    for _ in range(8):
-        actions = learner.act(obs, noise_std=0.3)
-        out = env.step(actions)
-        learner.store(obs, actions, out)
-        obs = out.obs
+    explore_and_store(learner, env, steps=8, noise_std=0.3)
     assert learner.buffer.size == 32
     assert learner.buffer.data["delta"].shape[1:] == (3 * 10,)
     before = [p.clone() for p in learner.actor.parameters()]

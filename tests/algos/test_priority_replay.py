@@ -15,6 +15,7 @@ from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.env import scenario_config
 from swarmdeck.env.core import UAVSwarmEnv
 from swarmdeck.train import train
+from tests.algos.rollout import explore_and_store
 from tests.algos.test_train import Recorder, tiny
 
 
@@ -60,12 +61,7 @@ def filled_learner(**fields: Any) -> MADDPG:
     env_config = scenario_config("3a2o")
     learner = MADDPG(config, env_config, seed=0)
     env = UAVSwarmEnv(env_config, n_envs=32, seed=0)
-    obs = env.obs
-    for _ in range(6):
-        actions = learner.act(obs, noise_std=0.5)
-        out = env.step(actions)
-        learner.store(obs, actions, out)
-        obs = out.obs
+    explore_and_store(learner, env, steps=6, noise_std=0.5)
     return learner
 
 

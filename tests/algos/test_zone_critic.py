@@ -13,6 +13,7 @@ from swarmdeck.algos.common import clip_grad_per_agent
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.env import scenario_config
 from swarmdeck.env.core import UAVSwarmEnv
+from tests.algos.rollout import explore_and_store
 
 B, N = 64, 3
 
@@ -22,12 +23,7 @@ def filled(algo: str = "maddpg", **fields: Any) -> MADDPG:
     env_config = scenario_config("3a2o")
     learner = LEARNERS[algo](config, env_config, seed=0)
     env = UAVSwarmEnv(env_config, n_envs=32, seed=0)
-    obs = env.obs
-    for _ in range(12):
-        actions = learner.act(obs, noise_std=0.5)
-        out = env.step(actions)
-        learner.store(obs, actions, out)
-        obs = out.obs
+    explore_and_store(learner, env, steps=12, noise_std=0.5)
     return learner
 
 
