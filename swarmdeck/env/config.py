@@ -103,6 +103,15 @@ class EnvConfig:
         "A function of threat_offsets and the heading that a small network finds hard to "
         "compute (docs/experiments.md); appended after the other parts.",
     )
+    threat_shield: bool = spec(
+        False,
+        "A safety layer between the policy and the dynamics, not part of the paper's method: "
+        "when a UAV's move would enter a threat zone it can sense, the move is cut short at "
+        "the zone's contact edge (the heading change stands), or cancelled when the arena's "
+        "wall would push it in; a UAV already inside is left free to fly out. A deterministic "
+        "function of the state and the action, so to a learner it is part of the dynamics; "
+        "shield_steps counts its interventions.",
+    )
     target_position_noise: float = spec(
         0.05,
         "Standard deviation of the Gaussian noise on the fuzzy target positions that the "
@@ -187,6 +196,12 @@ class EnvConfig:
             raise ValueError(
                 f"EnvConfig.target_min_speed: expected <= target_max_speed "
                 f"({self.target_max_speed}), got {self.target_min_speed}"
+            )
+        if self.threat_shield and self.sensing_range < self.uav_radius + self.uav_max_speed:
+            raise ValueError(
+                f"EnvConfig.sensing_range: threat_shield needs it >= uav_radius + uav_max_speed "
+                f"({self.uav_radius + self.uav_max_speed}) so that every zone a UAV can enter "
+                f"in one step is sensed, got {self.sensing_range}"
             )
         largest = 2 * max(self.uav_radius, self.target_radius, self.threat_radius)
         if largest >= 2 * self.arena_half_size:

@@ -46,6 +46,10 @@ REWARD_TERMS = (
 
 State = dict[str, Tensor]
 
+#: Distance by which ``EnvConfig.threat_shield`` stops a UAV short of a zone's contact edge, so
+#: float rounding cannot put it across.
+SHIELD_MARGIN = 1e-4
+
 
 def obs_layout(config: EnvConfig) -> dict[str, slice]:
     """Where each part of a UAV's observation vector lies (see ``StepKernel.observe``)."""
@@ -227,8 +231,45 @@ class StepKernel:
         moved = s["uav_pos"] + speed * direction
         limit = c.arena_half_size - c.uav_radius
         held = moved.clamp(-limit, limit)
+        boundary = (held != moved).any(0)
+        if c.threat_shield:
+            held, cut = self._shield(s, held)
+            speed = speed * cut
         s["uav_pos"], s["uav_heading"], s["uav_speed"] = held, heading, speed
-        return (held != moved).any(0)
+        return boundary
+
+    def _shield(self, s: State, moved: Tensor) -> tuple[Tensor, Tensor]:
+        """``EnvConfig.threat_shield``: the UAVs' positions after their moves (2, N, B) kept
+        out of the sensed threat zones they are outside of, and the fraction of each move kept
+        (N, B). The move is the straight segment from the UAV's position to where the wall's
+        clamp left it; one that crosses a zone's contact circle stops just short of its first
+        crossing (so a move that would pass right through a zone is cut too). Should rounding
+        still leave the point inside a zone, the UAV stays where it was, outside every zone it
+        was not already in. Counts the interventions in ``ep_shield_steps``."""
+        c = self.config
+        pos = s["uav_pos"]
+        reach = c.uav_radius + c.threat_radius
+        step = (moved - pos)[:, :, None]  # (2, N, 1, B)
+        start = pos[:, :, None] - s["threat_pos"][:, None]  # (2, N, K, B) zone centre to UAV
+        start_sq = start.square().sum(0)
+        outside = start_sq >= reach**2
+        sensed = start_sq <= (c.sensing_range + c.threat_radius) ** 2
+        # |start + f step| = reach + SHIELD_MARGIN: the first root f of a f^2 + 2 b f + q = 0.
+        a = step.square().sum(0).clamp(min=1e-12)
+        b = (start * step).sum(0)
+        q = start_sq - (reach + SHIELD_MARGIN) ** 2
+        disc = b.square() - a * q
+        first = (-b - disc.clamp(min=0.0).sqrt()) / a
+        crosses = outside & sensed & (b < 0) & (disc > 0) & (first < 1.0)
+        keep = torch.where(crosses, first.clamp(min=0.0), 1.0).amin(1)  # (N, B)
+        shielded = pos + keep * (moved - pos)
+        end = shielded[:, :, None] - s["threat_pos"][:, None]
+        entered = (end.square().sum(0) < reach**2) & outside & sensed
+        stay = entered.any(1)  # (N, B)
+        shielded = torch.where(stay, pos, shielded)
+        keep = torch.where(stay, 0.0, keep)
+        s["ep_shield_steps"] = s["ep_shield_steps"] + (keep < 1.0).sum(0)
+        return shielded, keep
 
     def _move_targets(self, s: State, u: Tensor) -> None:
         """Bernoulli switch among 8 headings, a speed drawn each step below the UAVs' (eq. 5),

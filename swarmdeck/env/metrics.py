@@ -19,6 +19,8 @@ METRICS: dict[str, str] = {
     "zone_steps": "Threat-zone steps: the UAV-steps spent inside a threat zone (inside at least "
     "one), summed over the UAVs; beside tec it tells a graze (a step or two per entry) from "
     "a flight through a zone.",
+    "shield_steps": "Shield interventions: the UAV-steps at which threat_shield cut a UAV's "
+    "move short to keep it out of a threat zone; 0 without the shield.",
     "uav_conflicts": "UAV-UAV conflicts: the number of times two UAVs came into contact "
     "(centre distance < twice the UAV radius), counted once per entry per pair.",
     "early_warnings": "Early-warning intrusions: the number of times a UAV entered the critical "
@@ -43,6 +45,7 @@ ACCUMULATORS = (
     "ep_reward",
     "ep_tec",
     "ep_zone_steps",
+    "ep_shield_steps",
     "ep_uav_conflicts",
     "ep_early_warnings",
     "ep_boundary_hits",
@@ -65,6 +68,7 @@ def episode_metrics(state: dict[str, Tensor], config: EnvConfig) -> dict[str, Te
         "reward": state["ep_reward"].clone(),
         "tec": state["ep_tec"].clone(),
         "zone_steps": state["ep_zone_steps"].clone(),
+        "shield_steps": state["ep_shield_steps"].clone(),
         "uav_conflicts": state["ep_uav_conflicts"].clone(),
         "early_warnings": state["ep_early_warnings"].clone(),
         "boundary_hits": state["ep_boundary_hits"].clone(),

@@ -91,9 +91,10 @@ def test_wrong_action_shape_is_refused() -> None:
 
 
 @pytest.mark.slow
-def test_compiled_step_matches_eager_to_float_rounding() -> None:
-    eager = rollout(5, steps=30, max_steps=12)
-    compiled = rollout(5, steps=30, max_steps=12, compile=True)
+@pytest.mark.parametrize("shield", [False, True])
+def test_compiled_step_matches_eager_to_float_rounding(shield: bool) -> None:
+    eager = rollout(5, steps=30, max_steps=12, threat_shield=shield)
+    compiled = rollout(5, steps=30, max_steps=12, compile=True, threat_shield=shield)
     for x, y in zip(eager, compiled, strict=True):
         torch.testing.assert_close(x, y, atol=1e-4, rtol=1e-4)
 

@@ -1,0 +1,113 @@
+"""The threat shield (EnvConfig.threat_shield): moves cut short at a zone's contact edge."""
+
+import math
+
+import pytest
+import torch
+
+from swarmdeck.env import make
+from swarmdeck.env.dynamics import obs_layout
+from tests.env.conftest import act, hand_env
+
+#: The contact distance of a UAV and a zone of the default sizes (0.05 + 0.09).
+REACH = 0.14
+
+
+def fly_east(shield: bool, steps: int) -> tuple[list[float], float, float]:
+    """A UAV at the origin flying east at full speed at a zone 0.305 ahead: its x after each
+    step, and the episode's tec and shield_steps."""
+    env = hand_env(
+        [[0.0, 0.0]],
+        [[-0.8, 0.8]],
+        threat_pos=[[0.305, 0.0]],
+        max_steps=steps,
+        threat_shield=shield,
+    )
+    xs = []
+    for _ in range(steps):
+        out = env.step(act((1.0, 0.0)))
+        xs.append(env.uav_pos[0, 0, 0].item())
+    assert out.episode is not None
+    return xs, out.episode["tec"][0].item(), out.episode["shield_steps"][0].item()
+
+
+def test_a_move_into_a_zone_stops_at_its_contact_edge_and_is_counted() -> None:
+    unshielded, tec, interventions = fly_east(False, 12)
+    assert tec == 1.0
+    assert interventions == 0.0
+    xs, tec, interventions = fly_east(True, 12)
+    edge = 0.305 - REACH  # 0.165: eight full steps stay short of it, the ninth would cross
+    assert xs[:8] == pytest.approx(unshielded[:8], abs=1e-6)
+    assert all(x <= edge for x in xs)
+    assert xs[-1] == pytest.approx(edge, abs=2e-4)
+    assert tec == 0.0
+    assert interventions == 4.0  # steps 9-12: each move is cut (to nothing from step 10)
+
+
+def test_the_heading_change_stands_and_a_cut_move_reports_the_speed_flown() -> None:
+    env = hand_env([[0.15, 0.0]], [[-0.8, 0.8]], threat_pos=[[0.3, 0.0]], threat_shield=True)
+    obs = env.step(act((1.0, 0.5))).obs  # a half turn left while flying at the zone
+    assert env.uav_heading[0, 0].item() == pytest.approx(0.5 * math.pi / 4, abs=1e-6)
+    gap = (env.uav_pos[0, 0] - torch.tensor([0.3, 0.0])).norm().item()
+    assert gap >= REACH
+    flown = (env.uav_pos[0, 0] - torch.tensor([0.15, 0.0])).norm().item()
+    assert 0.0 < flown < 0.02
+    speed = obs[0, 0, obs_layout(env.config)["own_speed"]]
+    assert speed.item() == pytest.approx(flown / 0.02, abs=1e-4)
+
+
+def test_a_move_along_or_away_from_a_zone_is_left_alone() -> None:
+    # Flying north past the zone, 0.15 from its centre at the closest (reach 0.14), then away.
+    env = hand_env(
+        [[0.45, -0.05]],
+        [[-0.8, 0.8]],
+        threat_pos=[[0.3, 0.0]],
+        uav_heading=[math.pi / 2],
+        max_steps=4,
+        threat_shield=True,
+    )
+    for expected in ([0.45, -0.03], [0.45, -0.01], [0.45, 0.01]):
+        env.step(act((1.0, 0.0)))
+        assert env.uav_pos[0, 0].tolist() == pytest.approx(expected, abs=1e-6)
+    out = env.step(act((1.0, -1.0)))  # a right turn to heading 45 degrees: away from it
+    assert out.episode is not None
+    assert out.episode["shield_steps"][0].item() == 0.0
+
+
+def test_a_uav_already_inside_a_zone_is_free_to_fly_out_or_on() -> None:
+    env = hand_env(
+        [[0.25, 0.0]], [[-0.8, 0.8]], threat_pos=[[0.3, 0.0]], max_steps=2, threat_shield=True
+    )
+    env.step(act((1.0, 0.0)))  # deeper in: not cut
+    assert env.uav_pos[0, 0, 0].item() == pytest.approx(0.27, abs=1e-6)
+    out = env.step(act((1.0, 0.0)))
+    assert out.episode is not None
+    assert out.episode["shield_steps"][0].item() == 0.0
+
+
+def test_random_flight_never_enters_a_zone_with_the_shield() -> None:
+    # Spawns keep every UAV out of the zones; with the shield none ever gets in.
+    counts = {}
+    for shield in (False, True):
+        env = make("3a2o", n_envs=64, seed=3, threat_shield=shield)
+        gen = torch.Generator().manual_seed(0)
+        tec = zone_steps = interventions = 0.0
+        for _ in range(300):
+            actions = torch.rand(64, 3, 2, generator=gen) * 2 - 1
+            actions[..., 0] = 1.0  # full speed: random headings into whatever lies ahead
+            out = env.step(actions)
+            if out.episode is not None:
+                tec += out.episode["tec"][out.done].sum().item()
+                zone_steps += out.episode["zone_steps"][out.done].sum().item()
+                interventions += out.episode["shield_steps"][out.done].sum().item()
+        counts[shield] = (tec, zone_steps, interventions)
+    assert counts[False][0] > 10
+    assert counts[False][2] == 0.0
+    assert counts[True][:2] == (0.0, 0.0)
+    assert counts[True][2] > 0
+
+
+def test_a_sensing_range_that_misses_reachable_zones_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"EnvConfig.sensing_range: threat_shield needs"):
+        make("3a2o", threat_shield=True, sensing_range=0.05)
+    make("3a2o", threat_shield=False, sensing_range=0.05)  # fine without the shield
