@@ -152,6 +152,13 @@ class EnvConfig:
         lo=0.0,
         hi=1e4,
     )
+    shield_penalty: float = spec(
+        0.0,
+        "Penalty a UAV pays each step threat_shield cuts its move (what shield_steps counts); "
+        "part of the threat_collision term, so zone_penalty_ramp ramps it too. 0: none.",
+        lo=0.0,
+        hi=1e4,
+    )
     warning_penalty: float = spec(
         0.1,
         "Penalty per step per threat zone or teammate whose early-warning margin a UAV is "
@@ -202,6 +209,11 @@ class EnvConfig:
                 f"EnvConfig.sensing_range: threat_shield needs it >= uav_radius + uav_max_speed "
                 f"({self.uav_radius + self.uav_max_speed}) so that every zone a UAV can enter "
                 f"in one step is sensed, got {self.sensing_range}"
+            )
+        if self.shield_penalty > 0 and not self.threat_shield:
+            raise ValueError(
+                f"EnvConfig.shield_penalty: only paid with threat_shield=true, got "
+                f"{self.shield_penalty} without it"
             )
         largest = 2 * max(self.uav_radius, self.target_radius, self.threat_radius)
         if largest >= 2 * self.arena_half_size:

@@ -128,18 +128,19 @@ class StepKernel:
     def __call__(self, state: State, actions: Tensor) -> tuple[State, State]:
         """Advance every environment one step; ``actions`` (B, N, 2) in [-1, 1] (clipped)."""
         # ALGO LOGIC (environment): the order of one step is the model of the paper's world.
-        state, boundary, flown = self.move(state, actions)
-        state, out = self.events(state, boundary, flown)
+        state, boundary, flown, shielded = self.move(state, actions)
+        state, out = self.events(state, boundary, flown, shielded)
         out["obs"] = self.observe(state)
         return state, out
 
-    def move(self, state: State, actions: Tensor) -> tuple[State, Tensor, Tensor]:
+    def move(self, state: State, actions: Tensor) -> tuple[State, Tensor, Tensor, Tensor]:
         """UAVs fly, targets move, the team observes fuzzy target positions. Returns the
-        state, where UAVs were held at the boundary (N, B) and the distance each flew (N, B)."""
+        state, where UAVs were held at the boundary (N, B), the distance each flew (N, B) and
+        where the threat shield cut a move (N, B; never without it)."""
         c = self.config
         s = dict(state)
         before = s["uav_pos"]
-        boundary = self._fly_uavs(s, actions.permute(2, 1, 0))
+        boundary, shielded = self._fly_uavs(s, actions.permute(2, 1, 0))
         moved = s["uav_pos"] - before
         flown = (moved[0].square() + moved[1].square()).sqrt()
         u = rng.uniforms(s["rng_key"], s["draws"], self.lanes).T.reshape(4, c.n_targets, -1)
@@ -149,9 +150,11 @@ class StepKernel:
         angle = (2 * math.pi) * u[3]
         noise = torch.stack((radius * angle.cos(), radius * angle.sin()))
         s["fuzzy_target_pos"] = s["target_pos"] + c.target_position_noise * noise
-        return s, boundary, flown
+        return s, boundary, flown, shielded
 
-    def events(self, state: State, boundary: Tensor, flown: Tensor) -> tuple[State, State]:
+    def events(
+        self, state: State, boundary: Tensor, flown: Tensor, shielded: Tensor
+    ) -> tuple[State, State]:
         """Contacts, captures, re-assignment, the reward terms and the episode counts."""
         c = self.config
         M, K = c.n_targets, c.n_threats
@@ -191,7 +194,8 @@ class StepKernel:
             "progress": c.progress_weight * closed,
             "capture": c.capture_bonus * touching.sum(1).to(f32),
             "threat_collision": -c.threat_penalty * contact[:, :K].sum(1).to(f32)
-            - c.threat_entry_penalty * new_contact[:, :K].sum(1).to(f32),
+            - c.threat_entry_penalty * new_contact[:, :K].sum(1).to(f32)
+            - c.shield_penalty * shielded.to(f32),
             "early_warning": -c.warning_penalty * warning.sum(1).to(f32),
             "uav_conflict": -c.conflict_penalty * contact[:, K:].sum(1).to(f32),
             "boundary": -c.boundary_penalty * boundary.to(f32),
@@ -219,9 +223,10 @@ class StepKernel:
         out["terminated"], out["truncated"] = terminated, truncated
         return s, out
 
-    def _fly_uavs(self, s: State, actions: Tensor) -> Tensor:
+    def _fly_uavs(self, s: State, actions: Tensor) -> tuple[Tensor, Tensor]:
         """Eqs. (1)-(4), semi-implicit Euler: phi += omega, then (x, y) += v (cos phi, sin phi).
-        UAVs are held inside the arena; returns (N, B) true where one was held."""
+        UAVs are held inside the arena; returns (N, B) true where one was held, and (N, B)
+        true where ``threat_shield`` cut its move."""
         c = self.config
         actions = actions.clamp(-1.0, 1.0)  # (2, N, B)
         speed = (actions[0] + 1.0) * (0.5 * c.uav_max_speed)
@@ -232,11 +237,12 @@ class StepKernel:
         limit = c.arena_half_size - c.uav_radius
         held = moved.clamp(-limit, limit)
         boundary = (held != moved).any(0)
+        shielded = torch.zeros_like(boundary)
         if c.threat_shield:
-            held, cut = self._shield(s, held)
-            speed = speed * cut
+            held, kept = self._shield(s, held)
+            speed, shielded = speed * kept, kept < 1.0
         s["uav_pos"], s["uav_heading"], s["uav_speed"] = held, heading, speed
-        return boundary
+        return boundary, shielded
 
     def _shield(self, s: State, moved: Tensor) -> tuple[Tensor, Tensor]:
         """``EnvConfig.threat_shield``: the UAVs' positions after their moves (2, N, B) kept

@@ -111,3 +111,19 @@ def test_a_sensing_range_that_misses_reachable_zones_is_refused() -> None:
     with pytest.raises(ValueError, match=r"EnvConfig.sensing_range: threat_shield needs"):
         make("3a2o", threat_shield=True, sensing_range=0.05)
     make("3a2o", threat_shield=False, sensing_range=0.05)  # fine without the shield
+
+
+def test_a_shield_penalty_is_paid_at_every_cut_move_and_needs_the_shield() -> None:
+    env = hand_env(
+        [[0.0, 0.0]],
+        [[-0.8, 0.8]],
+        threat_pos=[[0.305, 0.0]],
+        threat_shield=True,
+        shield_penalty=2.0,
+    )
+    paid = [
+        env.step(act((1.0, 0.0))).reward_terms["threat_collision"][0, 0].item() for _ in range(10)
+    ]
+    assert paid == pytest.approx([0.0] * 8 + [-2.0, -2.0])
+    with pytest.raises(ValueError, match=r"EnvConfig.shield_penalty: only paid with threat_shield"):
+        make("3a2o", shield_penalty=1.0)
