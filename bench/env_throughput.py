@@ -12,7 +12,8 @@ Systems and configurations:
 
 * swarmdeck ``3a2o`` (3 UAVs, 3 targets, 2 threat zones) at n_envs 1, 1024 and 8192, eager and
   ``compile=True`` (its compilation, tens of seconds, happens in an untimed warm-up that also
-  runs through one auto-reset).
+  runs through one auto-reset); and at 8192 with the threat shield on
+  (``EnvConfig.threat_shield``), to give what the safety layer adds to a step.
 * VMAS ``simple_tag`` (3 adversaries + 1 good agent, all policy-driven, 2 obstacles) at n_envs
   1024 and 8192, with its default 10 physics substeps and with 1. The scenario hard-codes
   ``substeps=10`` in its ``World`` and takes no keyword for it (an unknown scenario keyword
@@ -185,9 +186,12 @@ def swarmdeck_rows(settings: Settings, compiled_too: bool) -> list[Row]:
     from swarmdeck.env import make
 
     rows: list[Row] = []
+    # The threat shield (EnvConfig.threat_shield) at the largest size: what the safety layer
+    # adds to a step.
+    variants = [(n, False) for n in SIZES] + [(SIZES[-1], True)]
     for compiled in (False, True) if compiled_too else (False,):
-        for n_envs in SIZES:
-            env = make("3a2o", n_envs=n_envs, seed=0, compile=compiled)
+        for n_envs, shield in variants:
+            env = make("3a2o", n_envs=n_envs, seed=0, compile=compiled, threat_shield=shield)
             gen = torch.Generator().manual_seed(0)
             shape = (n_envs, env.n_uavs, 2)
             pool = [torch.rand(shape, generator=gen) * 2 - 1 for _ in range(POOL)]
@@ -197,7 +201,7 @@ def swarmdeck_rows(settings: Settings, compiled_too: bool) -> list[Row]:
 
             # Compiled: the warm-up builds the kernels and runs through one auto-reset.
             warmup = MAX_STEPS + 5 if compiled else settings.warmup_steps
-            mode = "compiled" if compiled else "eager"
+            mode = ("compiled" if compiled else "eager") + (" + shield" if shield else "")
             rows.append(
                 run_config("swarmdeck", f"3a2o {mode}", n_envs, env.n_uavs, step, settings, warmup)
             )
@@ -337,6 +341,15 @@ def ratios(rows: list[Row]) -> tuple[list[str], dict[str, Any]]:
         )
         figures["swarmdeck_single_over_mpe2_us_per_step"] = r
         figures["swarmdeck_single_config"] = sd_one.config
+    for mode in ("eager", "compiled"):
+        plain = next((r for r in rows if r.config == f"3a2o {mode}" and r.n_envs == BIG), None)
+        shielded = next(
+            (r for r in rows if r.config == f"3a2o {mode} + shield" and r.n_envs == BIG), None
+        )
+        if plain is not None and shielded is not None:
+            r = shielded.us_per_step / plain.us_per_step
+            lines.append(f"- threat shield @ {BIG}, {mode}: {r:.2f}× the step time without it")
+            figures[f"shield_over_plain_{mode}_{BIG}"] = r
     return lines, figures
 
 
