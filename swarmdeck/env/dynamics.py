@@ -238,7 +238,7 @@ class StepKernel:
         held = moved.clamp(-limit, limit)
         boundary = (held != moved).any(0)
         shielded = torch.zeros_like(boundary)
-        if c.threat_shield:
+        if c.threat_shield and c.n_threats > 0:
             held, kept = self._shield(s, held)
             speed, shielded = speed * kept, kept < 1.0
         s["uav_pos"], s["uav_heading"], s["uav_speed"] = held, heading, speed

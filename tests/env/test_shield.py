@@ -127,3 +127,12 @@ def test_a_shield_penalty_is_paid_at_every_cut_move_and_needs_the_shield() -> No
     assert paid == pytest.approx([0.0] * 8 + [-2.0, -2.0])
     with pytest.raises(ValueError, match=r"EnvConfig.shield_penalty: only paid with threat_shield"):
         make("3a2o", shield_penalty=1.0)
+
+
+def test_the_shield_leaves_a_battlefield_without_zones_alone() -> None:
+    plain, shielded = (
+        hand_env([[0.0, 0.0]], [[0.5, 0.0]], threat_shield=shield) for shield in (False, True)
+    )
+    for env in (plain, shielded):
+        env.step(act((1.0, 0.3)))
+    assert torch.equal(plain.uav_pos, shielded.uav_pos)
