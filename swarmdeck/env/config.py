@@ -106,11 +106,11 @@ class EnvConfig:
     threat_shield: bool = spec(
         False,
         "A safety layer between the policy and the dynamics, not part of the paper's method: "
-        "when a UAV's move would enter a threat zone it can sense, the move is cut short at "
-        "the zone's contact edge (the heading change stands), or cancelled when the arena's "
-        "wall would push it in; a UAV already inside is left free to fly out. A deterministic "
-        "function of the state and the action, so to a learner it is part of the dynamics; "
-        "shield_steps counts its interventions.",
+        "when a UAV's move (the segment to where the arena's wall leaves it) would cross the "
+        "contact edge of a threat zone it can sense, the move stops just short of the edge "
+        "(the heading change stands); a UAV already inside is left free to fly out. A "
+        "deterministic function of the state and the action, so to a learner it is part of "
+        "the dynamics; shield_steps counts its interventions.",
     )
     target_position_noise: float = spec(
         0.05,

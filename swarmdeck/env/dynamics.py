@@ -194,13 +194,15 @@ class StepKernel:
             "progress": c.progress_weight * closed,
             "capture": c.capture_bonus * touching.sum(1).to(f32),
             "threat_collision": -c.threat_penalty * contact[:, :K].sum(1).to(f32)
-            - c.threat_entry_penalty * new_contact[:, :K].sum(1).to(f32)
-            - c.shield_penalty * shielded.to(f32),
+            - c.threat_entry_penalty * new_contact[:, :K].sum(1).to(f32),
             "early_warning": -c.warning_penalty * warning.sum(1).to(f32),
             "uav_conflict": -c.conflict_penalty * contact[:, K:].sum(1).to(f32),
             "boundary": -c.boundary_penalty * boundary.to(f32),
             "time": -c.time_penalty * running,
         }
+        if c.shield_penalty > 0:  # a config constant: the default step has no shield term
+            cut = c.shield_penalty * shielded.to(f32)
+            terms["threat_collision"] = terms["threat_collision"] - cut
         local = sum(terms.values(), torch.zeros_like(closed))  # (N, B)
         reward = weighted_reward(local, c, agent_dim=0)
         truncated = (s["t"] == c.max_steps) & ~terminated
@@ -217,6 +219,8 @@ class StepKernel:
             + new_warning[:, K:].sum((0, 1)) * 0.5
         )
         s["ep_boundary_hits"] = s["ep_boundary_hits"] + boundary.sum(0)
+        if c.threat_shield:
+            s["ep_shield_steps"] = s["ep_shield_steps"] + shielded.sum(0)
 
         out = {name: value.T.contiguous() for name, value in terms.items()}
         out["reward"] = reward.T.contiguous()
@@ -251,7 +255,7 @@ class StepKernel:
         clamp left it; one that crosses a zone's contact circle stops just short of its first
         crossing (so a move that would pass right through a zone is cut too). Should rounding
         still leave the point inside a zone, the UAV stays where it was, outside every zone it
-        was not already in. Counts the interventions in ``ep_shield_steps``."""
+        was not already in."""
         c = self.config
         pos = s["uav_pos"]
         reach = c.uav_radius + c.threat_radius
@@ -274,7 +278,6 @@ class StepKernel:
         stay = entered.any(1)  # (N, B)
         shielded = torch.where(stay, pos, shielded)
         keep = torch.where(stay, 0.0, keep)
-        s["ep_shield_steps"] = s["ep_shield_steps"] + (keep < 1.0).sum(0)
         return shielded, keep
 
     def _move_targets(self, s: State, u: Tensor) -> None:
