@@ -166,6 +166,18 @@ class MaddpgConfig:
         "8 x K!. MADDPG only: CMD-MADDPG's stored memories cannot be rewritten so. False: "
         "the transitions as collected (the paper's).",
     )
+    shield_imitation: float = spec(
+        0.0,
+        "Weight of an actor loss that teaches the actors the threat shield (shield "
+        "distillation; not the paper's method): wherever a sampled transition's move was cut "
+        "by the environment's threat_shield, the square of how far the actor's speed command "
+        "now exceeds the command of the speed actually flown (read from the next "
+        "observation's own speed). It pushes the policy to propose only the moves the shield "
+        "lets through, so that it may fly without the shield once trained. Needs "
+        "threat_shield=true in training and one-step targets (n_step=1). 0: none.",
+        lo=0.0,
+        hi=1e4,
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
@@ -177,6 +189,11 @@ class MaddpgConfig:
             raise ValueError(
                 "priority_replay: cannot be combined with zone_replay_share (both choose "
                 "what each batch draws); set one of them to 0"
+            )
+        if self.shield_imitation > 0 and self.n_step > 1:
+            raise ValueError(
+                "shield_imitation: needs n_step=1 (the speed flown is read from the next "
+                f"observation, which n-step transitions hold n steps on), got n_step={self.n_step}"
             )
 
     def env_overrides(self) -> dict[str, Any]:

@@ -25,7 +25,7 @@ from swarmdeck.algos.common import (
 from swarmdeck.algos.configs import MaddpgConfig
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import StepOutput
-from swarmdeck.env.dynamics import obs_dim, weighted_reward
+from swarmdeck.env.dynamics import obs_dim, obs_layout, weighted_reward
 
 
 def zone_terms(terms: dict[str, Tensor]) -> Tensor:
@@ -41,6 +41,11 @@ class MADDPG:
     config: MaddpgConfig
 
     def __init__(self, config: MaddpgConfig, env_config: EnvConfig, seed: int = 0) -> None:
+        if config.shield_imitation > 0 and not env_config.threat_shield:
+            raise ValueError(
+                "shield_imitation: learns from the moves the threat shield cuts; train with "
+                "the environment's threat_shield=true (or set shield_imitation=0)"
+            )
         self.config = config
         self.env_config = env_config
         self.device = torch.device(config.device)
@@ -318,6 +323,8 @@ class MADDPG:
             zone_q = self.q_with_own_action(stored_in, fresh, batch["action"], self.zone_q)
             actor_q = actor_q + self.zone_penalty_scale * zone_q
         per_agent = -actor_q.mean(1) + c.action_reg * logits.square().mean((1, 2))  # (N,)
+        if c.shield_imitation > 0:
+            per_agent = per_agent + c.shield_imitation * self.shield_excess(fresh, batch)
         # Separate actors: each its own loss. One shared actor: the agents' mean gradient.
         actor_loss = per_agent.mean() if c.shared_actor else per_agent.sum()
         self.actor_opt.zero_grad(set_to_none=True)
@@ -325,6 +332,20 @@ class MADDPG:
         clip_grad_per_agent(self.actor, c.grad_clip)
         self.actor_opt.step()
         return per_agent.mean().item()
+
+    def shield_excess(self, fresh: Tensor, batch: dict[str, Tensor]) -> Tensor:
+        """(N,) ``shield_imitation``'s loss per agent: over the batch, the squared excess of
+        each fresh speed command (``fresh`` (N, b, 2)) over the command of the speed flown,
+        on the transitions whose stored move the threat shield cut (zero on the others).
+
+        The environment flies speed (command + 1) / 2 * max and observes the speed it flew,
+        so a cut shows as a flown command below the stored one; uncut moves agree to float
+        rounding."""
+        column = obs_layout(self.env_config)["own_speed"].start
+        flown = 2.0 * batch["next_obs"][..., column] - 1.0  # (b, N)
+        cut = flown < batch["action"][..., 0] - 1e-4
+        excess = torch.relu(fresh[..., 0] - flown.T) * cut.T.to(fresh.dtype)  # (N, b)
+        return excess.square().mean(1)
 
     def q_with_own_action(
         self, stored_in: Tensor, fresh: Tensor, stored: Tensor, critic: BatchedMLP | None = None

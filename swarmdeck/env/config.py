@@ -112,6 +112,14 @@ class EnvConfig:
         "deterministic function of the state and the action, so to a learner it is part of "
         "the dynamics; shield_steps counts its interventions.",
     )
+    shield_margin: float = spec(
+        1e-4,
+        "How far short of a zone's contact edge threat_shield stops a move: a UAV never comes "
+        "closer to a zone's centre than uav_radius + threat_radius + shield_margin by its own "
+        "move (one already that close may still turn and leave).",
+        lo=1e-6,
+        hi=1.0,
+    )
     target_position_noise: float = spec(
         0.05,
         "Standard deviation of the Gaussian noise on the fuzzy target positions that the "
@@ -204,11 +212,12 @@ class EnvConfig:
                 f"EnvConfig.target_min_speed: expected <= target_max_speed "
                 f"({self.target_max_speed}), got {self.target_min_speed}"
             )
-        if self.threat_shield and self.sensing_range < self.uav_radius + self.uav_max_speed:
+        reach = self.uav_radius + self.uav_max_speed + self.shield_margin
+        if self.threat_shield and self.sensing_range < reach:
             raise ValueError(
                 f"EnvConfig.sensing_range: threat_shield needs it >= uav_radius + uav_max_speed "
-                f"({self.uav_radius + self.uav_max_speed}) so that every zone a UAV can enter "
-                f"in one step is sensed, got {self.sensing_range}"
+                f"+ shield_margin ({reach}) so that every zone whose margin a UAV can enter in "
+                f"one step is sensed, got {self.sensing_range}"
             )
         if self.shield_penalty > 0 and not self.threat_shield:
             raise ValueError(

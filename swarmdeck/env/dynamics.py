@@ -46,10 +46,6 @@ REWARD_TERMS = (
 
 State = dict[str, Tensor]
 
-#: Distance by which ``EnvConfig.threat_shield`` stops a UAV short of a zone's contact edge, so
-#: float rounding cannot put it across.
-SHIELD_MARGIN = 1e-4
-
 
 def obs_layout(config: EnvConfig) -> dict[str, slice]:
     """Where each part of a UAV's observation vector lies (see ``StepKernel.observe``)."""
@@ -252,8 +248,9 @@ class StepKernel:
         """``EnvConfig.threat_shield``: the UAVs' positions after their moves (2, N, B) kept
         out of the sensed threat zones they are outside of, and the fraction of each move kept
         (N, B). The move is the straight segment from the UAV's position to where the wall's
-        clamp left it; one that crosses a zone's contact circle stops just short of its first
-        crossing (so a move that would pass right through a zone is cut too). Should rounding
+        clamp left it; one that crosses the circle ``shield_margin`` outside a zone's contact
+        circle stops at its first crossing (so a move that would pass right through a zone is
+        cut too), and one that starts inside that margin may only move outward. Should rounding
         still leave the point inside a zone, the UAV stays where it was, outside every zone it
         was not already in."""
         c = self.config
@@ -264,10 +261,10 @@ class StepKernel:
         start_sq = start.square().sum(0)
         outside = start_sq >= reach**2
         sensed = start_sq <= (c.sensing_range + c.threat_radius) ** 2
-        # |start + f step| = reach + SHIELD_MARGIN: the first root f of a f^2 + 2 b f + q = 0.
+        # |start + f step| = reach + shield_margin: the first root f of a f^2 + 2 b f + q = 0.
         a = step.square().sum(0).clamp(min=1e-12)
         b = (start * step).sum(0)
-        q = start_sq - (reach + SHIELD_MARGIN) ** 2
+        q = start_sq - (reach + c.shield_margin) ** 2
         disc = b.square() - a * q
         first = (-b - disc.clamp(min=0.0).sqrt()) / a
         crosses = outside & sensed & (b < 0) & (disc > 0) & (first < 1.0)

@@ -13,7 +13,9 @@ from tests.env.conftest import act, hand_env
 REACH = 0.14
 
 
-def fly_east(shield: bool, steps: int) -> tuple[list[float], float, float]:
+def fly_east(
+    shield: bool, steps: int, shield_margin: float = 1e-4
+) -> tuple[list[float], float, float]:
     """A UAV at the origin flying east at full speed at a zone 0.305 ahead: its x after each
     step, and the episode's tec and shield_steps."""
     env = hand_env(
@@ -22,6 +24,7 @@ def fly_east(shield: bool, steps: int) -> tuple[list[float], float, float]:
         threat_pos=[[0.305, 0.0]],
         max_steps=steps,
         threat_shield=shield,
+        shield_margin=shield_margin,
     )
     xs = []
     for _ in range(steps):
@@ -42,6 +45,15 @@ def test_a_move_into_a_zone_stops_at_its_contact_edge_and_is_counted() -> None:
     assert xs[-1] == pytest.approx(edge, abs=2e-4)
     assert tec == 0.0
     assert interventions == 4.0  # steps 9-12: each move is cut (to nothing from step 10)
+
+
+def test_a_wider_shield_margin_stops_the_move_that_much_sooner() -> None:
+    xs, tec, interventions = fly_east(True, 12, shield_margin=0.03)
+    stop = 0.305 - REACH - 0.03  # 0.135: six full steps stay short of it, the seventh not
+    assert xs[:6] == pytest.approx([0.02 * k for k in range(1, 7)], abs=1e-6)
+    assert xs[-1] == pytest.approx(stop, abs=1e-6)
+    assert tec == 0.0
+    assert interventions == 6.0
 
 
 def test_the_heading_change_stands_and_a_cut_move_reports_the_speed_flown() -> None:
@@ -111,6 +123,9 @@ def test_a_sensing_range_that_misses_reachable_zones_is_refused() -> None:
     with pytest.raises(ValueError, match=r"EnvConfig.sensing_range: threat_shield needs"):
         make("3a2o", threat_shield=True, sensing_range=0.05)
     make("3a2o", threat_shield=False, sensing_range=0.05)  # fine without the shield
+    make("3a2o", threat_shield=True, sensing_range=0.1)
+    with pytest.raises(ValueError, match=r"sensing_range: .*\+ shield_margin \(0.12"):
+        make("3a2o", threat_shield=True, sensing_range=0.1, shield_margin=0.05)
 
 
 def test_a_shield_penalty_is_paid_at_every_cut_move_and_needs_the_shield() -> None:

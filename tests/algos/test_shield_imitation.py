@@ -1,0 +1,65 @@
+"""``shield_imitation``: an actor loss that teaches the actors the threat shield's cuts."""
+
+from typing import Any
+
+import pytest
+import torch
+
+from swarmdeck.algos import CONFIGS, LEARNERS
+from swarmdeck.algos.maddpg import MADDPG
+from swarmdeck.env import scenario_config
+from swarmdeck.env.core import UAVSwarmEnv
+from swarmdeck.env.dynamics import obs_layout
+from tests.algos.rollout import explore_and_store
+
+N = 3
+
+
+def learner(algo: str = "maddpg", weight: float = 1.0, **env: Any) -> MADDPG:
+    config = CONFIGS[algo](hidden=16, buffer_size=4000, batch_size=128, shield_imitation=weight)
+    return LEARNERS[algo](config, scenario_config("3a2o", threat_shield=True, **env), seed=0)
+
+
+def test_the_loss_counts_only_cut_moves_and_only_the_speed_above_the_flown() -> None:
+    agent = learner()
+    column = obs_layout(agent.env_config)["own_speed"].start
+    stored = torch.tensor([1.0, 0.2, 0.0])  # speed commands of three transitions
+    flown = torch.tensor([0.25, 0.6, 0.0])  # speed flown / max: cut, not cut, cut to nothing
+    next_obs = torch.zeros(3, N, agent.obs_dim)
+    next_obs[..., column] = flown[:, None]
+    action = torch.zeros(3, N, 2)
+    action[..., 0] = stored[:, None]
+    batch = {"next_obs": next_obs, "action": action}
+    fresh = torch.zeros(N, 3, 2)
+    fresh[..., 0] = torch.tensor([0.5, 1.0, -1.0])  # 1.0 above the flown -0.5; uncut; at it
+    assert agent.shield_excess(fresh, batch).tolist() == pytest.approx([1.0 / 3] * N)
+    fresh[..., 0] = torch.tensor([-0.7, 1.0, -1.0])  # below what was flown: nothing to pay
+    assert agent.shield_excess(fresh, batch).tolist() == pytest.approx([0.0] * N)
+
+
+@pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
+def test_imitation_lowers_the_actors_speed_where_the_shield_cut(algo: str) -> None:
+    # Wide zones and random flight: many of the stored moves are cut.
+    excess = {}
+    for weight in (0.0, 50.0):
+        agent = learner(algo, weight, threat_radius=0.35)
+        env = UAVSwarmEnv(agent.env_config, n_envs=64, seed=1)
+        agent.begin(64)
+        explore_and_store(agent, env, steps=40, noise_std=0.8)
+        for _ in range(150):
+            agent.update()
+        rows = agent.buffer.data
+        batch = {name: store[: agent.buffer.size] for name, store in rows.items()}
+        with torch.no_grad():
+            fresh = torch.tanh(agent.actor_logits(agent.actor, batch, nxt=False))
+        excess[weight] = agent.shield_excess(fresh, batch).mean().item()
+    assert excess[0.0] > 1e-3  # unimitated, the actors still propose moves the shield cuts
+    assert excess[50.0] < 0.1 * excess[0.0]
+
+
+def test_imitation_is_refused_without_the_shield_or_with_n_step_targets() -> None:
+    config = CONFIGS["maddpg"](shield_imitation=1.0)
+    with pytest.raises(ValueError, match=r"shield_imitation: .*threat_shield=true"):
+        LEARNERS["maddpg"](config, scenario_config("3a2o"), seed=0)
+    with pytest.raises(ValueError, match=r"shield_imitation: needs n_step=1"):
+        CONFIGS["cmd-maddpg"](shield_imitation=1.0, n_step=3)
