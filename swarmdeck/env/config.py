@@ -120,6 +120,15 @@ class EnvConfig:
         lo=1e-6,
         hi=1.0,
     )
+    shield_share: float = spec(
+        1.0,
+        "Share of the episodes in which threat_shield acts, drawn at each episode's start; "
+        "in the others the UAVs fly unshielded and meet the zones' real cost. For training "
+        "a policy that must later fly without the shield (shield_imitation). 1: every "
+        "episode.",
+        lo=0.0,
+        hi=1.0,
+    )
     target_position_noise: float = spec(
         0.05,
         "Standard deviation of the Gaussian noise on the fuzzy target positions that the "
@@ -223,6 +232,11 @@ class EnvConfig:
             raise ValueError(
                 f"EnvConfig.shield_penalty: only paid with threat_shield=true, got "
                 f"{self.shield_penalty} without it"
+            )
+        if self.shield_share < 1.0 and not self.threat_shield:
+            raise ValueError(
+                f"EnvConfig.shield_share: the share of shielded episodes needs "
+                f"threat_shield=true, got {self.shield_share} without it"
             )
         largest = 2 * max(self.uav_radius, self.target_radius, self.threat_radius)
         if largest >= 2 * self.arena_half_size:

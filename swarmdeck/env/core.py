@@ -104,6 +104,7 @@ class UAVSwarmEnv:
             "capture_step": torch.full((M, B), -1, dtype=i64, device=dev),
             "expected_time": torch.zeros(N, B, device=dev),
             "initial_target": torch.zeros(N, B, dtype=i64, device=dev),
+            "shield_on": torch.ones(B, dtype=torch.bool, device=dev),
         }
         for name in ACCUMULATORS:
             shape = (N, B) if name == "ep_path_length" else (B,)
@@ -169,6 +170,10 @@ class UAVSwarmEnv:
         s["target_heading"][:, idx] = (self._uniform(self.n_targets, n) * 8).long().clamp_(max=7)
         if threats:
             s["threat_pos"][..., idx] = torch.stack(threats, 1)
+        if (
+            c.threat_shield and c.shield_share < 1.0
+        ):  # drawn only then: the spawns stay as they were
+            s["shield_on"][idx] = self._uniform(n) < c.shield_share
         self._begin(idx)
 
     def _begin(self, idx: Tensor) -> None:

@@ -16,7 +16,8 @@ K = n_threats, E = 2M + K + N:
     assignment (N, B) target index, t (B,) step of the episode, draws (B,) steps ever taken
     (the RNG counter), rng_key (B,), assigned_dist (N, B), in_contact / in_warning
     (N, K + N, B) contacts of the previous step (to count onsets), capture_step (M, B),
-    expected_time / initial_target (N, B), and the episode accumulators ep_* (B,) or (N, B).
+    expected_time / initial_target (N, B), shield_on (B,) whether threat_shield acts in the
+    episode (shield_share), and the episode accumulators ep_* (B,) or (N, B).
 
 ``out`` holds the public views: obs (B, N, D), reward and every reward term (B, N),
 terminated and truncated (B,).
@@ -275,6 +276,9 @@ class StepKernel:
         stay = entered.any(1)  # (N, B)
         shielded = torch.where(stay, pos, shielded)
         keep = torch.where(stay, 0.0, keep)
+        if c.shield_share < 1.0:  # the episodes that drew no shield fly as they would
+            shielded = torch.where(s["shield_on"], shielded, moved)
+            keep = torch.where(s["shield_on"], keep, 1.0)
         return shielded, keep
 
     def _move_targets(self, s: State, u: Tensor) -> None:

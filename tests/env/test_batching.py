@@ -1,5 +1,7 @@
 """Seeds, auto-reset through masks, spawning rules, devices and the compiled step."""
 
+from typing import Any
+
 import pytest
 import torch
 
@@ -91,10 +93,12 @@ def test_wrong_action_shape_is_refused() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("shield", [False, True])
-def test_compiled_step_matches_eager_to_float_rounding(shield: bool) -> None:
-    eager = rollout(5, steps=30, max_steps=12, threat_shield=shield)
-    compiled = rollout(5, steps=30, max_steps=12, compile=True, threat_shield=shield)
+@pytest.mark.parametrize(
+    "shield", [{}, {"threat_shield": True, "shield_share": 0.5}], ids=["plain", "half-shielded"]
+)
+def test_compiled_step_matches_eager_to_float_rounding(shield: dict[str, Any]) -> None:
+    eager = rollout(5, steps=30, max_steps=12, **shield)
+    compiled = rollout(5, steps=30, max_steps=12, compile=True, **shield)
     for x, y in zip(eager, compiled, strict=True):
         torch.testing.assert_close(x, y, atol=1e-4, rtol=1e-4)
 

@@ -151,3 +151,33 @@ def test_the_shield_leaves_a_battlefield_without_zones_alone() -> None:
     for env in (plain, shielded):
         env.step(act((1.0, 0.3)))
     assert torch.equal(plain.uav_pos, shielded.uav_pos)
+
+
+def test_a_shield_share_shields_about_that_share_of_the_episodes_and_no_other() -> None:
+    env = make("3a2o", n_envs=400, seed=5, threat_shield=True, shield_share=0.25)
+    gen = torch.Generator().manual_seed(0)
+    ended: dict[bool, list[tuple[float, float]]] = {True: [], False: []}
+    for _ in range(150):
+        on = env.state["shield_on"].clone()  # the running episodes' draws
+        actions = torch.rand(400, 3, 2, generator=gen) * 2 - 1
+        actions[..., 0] = 1.0
+        out = env.step(actions)
+        if out.episode is not None:
+            for i in out.done.nonzero().squeeze(1).tolist():
+                ended[bool(on[i])].append(
+                    (out.episode["tec"][i].item(), out.episode["shield_steps"][i].item())
+                )
+    shielded, free = ended[True], ended[False]
+    assert 0.18 < len(shielded) / (len(shielded) + len(free)) < 0.32
+    assert sum(t for t, _ in shielded) == 0.0
+    assert sum(c for _, c in shielded) > 0
+    assert sum(t for t, _ in free) > 0
+    assert sum(c for _, c in free) == 0.0
+
+
+def test_a_shield_share_needs_the_shield_and_leaves_the_spawns_alone() -> None:
+    with pytest.raises(ValueError, match=r"EnvConfig.shield_share: .*needs threat_shield=true"):
+        make("3a2o", shield_share=0.5)
+    full, plain = make("3a2o", n_envs=8, seed=2, threat_shield=True), make("3a2o", n_envs=8, seed=2)
+    assert torch.equal(full.state["threat_pos"], plain.state["threat_pos"])
+    assert bool(full.state["shield_on"].all())
