@@ -251,6 +251,11 @@ class EnvConfig:
         return self.uav_radius + self.target_radius
 
 
+#: The fields that act only with ``threat_shield`` (and are refused without it): a checkpoint
+#: trained with the shield and evaluated without it leaves them at their defaults.
+SHIELD_ONLY_FIELDS = ("shield_penalty", "shield_share")
+
+
 #: Named scenarios "xayo": x targets (one UAV each) and y threat zones, as in the paper's figures.
 SCENARIOS: dict[str, dict[str, Any]] = {
     "3a2o": {"n_uavs": 3, "n_targets": 3, "n_threats": 2},

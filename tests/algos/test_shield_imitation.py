@@ -1,5 +1,6 @@
 """``shield_imitation``: an actor loss that teaches the actors the threat shield's cuts."""
 
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -10,7 +11,10 @@ from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.env import scenario_config
 from swarmdeck.env.core import UAVSwarmEnv
 from swarmdeck.env.dynamics import obs_layout
+from swarmdeck.evaluate import evaluate
+from swarmdeck.train import train
 from tests.algos.rollout import explore_and_store
+from tests.algos.test_train import Recorder, tiny
 
 N = 3
 
@@ -63,3 +67,20 @@ def test_imitation_is_refused_without_the_shield_or_with_n_step_targets() -> Non
         LEARNERS["maddpg"](config, scenario_config("3a2o"), seed=0)
     with pytest.raises(ValueError, match=r"shield_imitation: needs n_step=1"):
         CONFIGS["cmd-maddpg"](shield_imitation=1.0, n_step=3)
+
+
+def test_a_half_shielded_imitating_run_trains_and_is_judged_without_the_shield(
+    tmp_path: Path,
+) -> None:
+    shield = {"threat_shield": True, "shield_share": 0.5, "shield_margin": 0.01}
+    spec = tiny(
+        "cmd-maddpg", tmp_path, episodes=16, shield_imitation=1.0, shield_penalty=1.0, **shield
+    )
+    train(spec, Recorder())
+    shielded = evaluate(8, checkpoint=tmp_path, seed=1)
+    free = evaluate(8, checkpoint=tmp_path, seed=1, overrides={"threat_shield": False})
+    # Turning the shield off drops its own fields (shield_penalty, shield_share) with it.
+    assert free["all"]["shield_steps"]["mean"] == 0.0
+    assert shielded["episodes"] == free["episodes"] == 8
+    with pytest.raises(ValueError, match=r"EnvConfig.shield_penalty: only paid with threat_shield"):
+        evaluate(8, checkpoint=tmp_path, overrides={"threat_shield": False, "shield_penalty": 1.0})
