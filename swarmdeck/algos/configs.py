@@ -178,6 +178,12 @@ class MaddpgConfig:
         lo=0.0,
         hi=1e4,
     )
+    shield_imitation_ramp: bool = spec(
+        False,
+        "Scale shield_imitation by the zone curriculum's current share (zone_penalty_ramp), "
+        "so that the policy learns to fly and capture first and to stop short of the zones "
+        "as the zone penalties come in. False: the full weight from the start.",
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
@@ -189,6 +195,14 @@ class MaddpgConfig:
             raise ValueError(
                 "priority_replay: cannot be combined with zone_replay_share (both choose "
                 "what each batch draws); set one of them to 0"
+            )
+        if self.shield_imitation_ramp and (
+            self.shield_imitation == 0 or self.zone_penalty_ramp == 0
+        ):
+            raise ValueError(
+                "shield_imitation_ramp: scales shield_imitation by the zone curriculum; needs "
+                f"both > 0, got shield_imitation={self.shield_imitation}, "
+                f"zone_penalty_ramp={self.zone_penalty_ramp}"
             )
         if self.shield_imitation > 0 and self.n_step > 1:
             raise ValueError(

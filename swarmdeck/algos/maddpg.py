@@ -324,7 +324,10 @@ class MADDPG:
             actor_q = actor_q + self.zone_penalty_scale * zone_q
         per_agent = -actor_q.mean(1) + c.action_reg * logits.square().mean((1, 2))  # (N,)
         if c.shield_imitation > 0:
-            per_agent = per_agent + c.shield_imitation * self.shield_excess(fresh, batch)
+            weight = c.shield_imitation
+            if c.shield_imitation_ramp:
+                weight *= self.zone_penalty_scale
+            per_agent = per_agent + weight * self.shield_excess(fresh, batch)
         # Separate actors: each its own loss. One shared actor: the agents' mean gradient.
         actor_loss = per_agent.mean() if c.shared_actor else per_agent.sum()
         self.actor_opt.zero_grad(set_to_none=True)

@@ -84,3 +84,32 @@ def test_a_half_shielded_imitating_run_trains_and_is_judged_without_the_shield(
     assert shielded["episodes"] == free["episodes"] == 8
     with pytest.raises(ValueError, match=r"EnvConfig.shield_penalty: only paid with threat_shield"):
         evaluate(8, checkpoint=tmp_path, overrides={"threat_shield": False, "shield_penalty": 1.0})
+
+
+def test_the_ramped_imitation_follows_the_zone_curriculum() -> None:
+    actors = {}
+    for name, fields in {
+        "none": {"shield_imitation": 0.0},
+        "ramped": {"shield_imitation": 50.0, "shield_imitation_ramp": True},
+        "full": {"shield_imitation": 50.0},
+    }.items():
+        config = CONFIGS["maddpg"](
+            hidden=16, buffer_size=4000, batch_size=128, zone_penalty_ramp=0.5, **fields
+        )
+        env_config = scenario_config("3a2o", threat_shield=True, threat_radius=0.35)
+        agent = LEARNERS["maddpg"](config, env_config, seed=0)
+        env = UAVSwarmEnv(env_config, n_envs=64, seed=1)
+        agent.begin(64)
+        explore_and_store(agent, env, steps=20, noise_std=0.8)
+        agent.zone_penalty_scale = 0.0  # the curriculum's start
+        for _ in range(5):
+            agent.update()
+        actors[name] = [p.detach().clone() for p in agent.actor.parameters()]
+    for ramped, none in zip(actors["ramped"], actors["none"], strict=True):
+        torch.testing.assert_close(ramped, none)
+    assert any(
+        not torch.allclose(full, none)
+        for full, none in zip(actors["full"], actors["none"], strict=True)
+    )
+    with pytest.raises(ValueError, match=r"shield_imitation_ramp: .*needs both > 0"):
+        CONFIGS["maddpg"](shield_imitation=1.0, shield_imitation_ramp=True)
