@@ -88,13 +88,18 @@ def test_a_half_shielded_imitating_run_trains_and_is_judged_without_the_shield(
 
 def test_the_ramped_imitation_follows_the_zone_curriculum() -> None:
     actors = {}
-    for name, fields in {
-        "none": {"shield_imitation": 0.0},
-        "ramped": {"shield_imitation": 50.0, "shield_imitation_ramp": True},
-        "full": {"shield_imitation": 50.0},
-    }.items():
+    for name, weight, ramped in (
+        ("none", 0.0, False),
+        ("ramped", 50.0, True),
+        ("full", 50.0, False),
+    ):
         config = CONFIGS["maddpg"](
-            hidden=16, buffer_size=4000, batch_size=128, zone_penalty_ramp=0.5, **fields
+            hidden=16,
+            buffer_size=4000,
+            batch_size=128,
+            zone_penalty_ramp=0.5,
+            shield_imitation=weight,
+            shield_imitation_ramp=ramped,
         )
         env_config = scenario_config("3a2o", threat_shield=True, threat_radius=0.35)
         agent = LEARNERS["maddpg"](config, env_config, seed=0)
