@@ -110,8 +110,8 @@ def test_the_ramped_imitation_follows_the_zone_curriculum() -> None:
         for _ in range(5):
             agent.update()
         actors[name] = [p.detach().clone() for p in agent.actor.parameters()]
-    for ramped, none in zip(actors["ramped"], actors["none"], strict=True):
-        torch.testing.assert_close(ramped, none)
+    for kept, none in zip(actors["ramped"], actors["none"], strict=True):
+        torch.testing.assert_close(kept, none)
     assert any(
         not torch.allclose(full, none)
         for full, none in zip(actors["full"], actors["none"], strict=True)
