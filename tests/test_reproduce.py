@@ -231,12 +231,14 @@ def test_the_planners_evaluations_are_recorded_once_with_their_machine(
     assert [(c["seed"], c["overrides"]["full_information"]) for c in calls] == [(10_001, True)]
     assert json.loads(full[1].read_text())["spec"]["configs"]["planner"]["repulsion_gain"] != 9.0
     text = report.read_text()
-    assert "- A: " + machine() in text
-    assert "- B: Elsewhere CPU, 64 cores" in text
+    here, there = machine(), "Elsewhere CPU, 64 cores"
+    ours, theirs = ("A", "B") if here < there else ("B", "A")  # labelled in name order
+    assert f"- {ours}: {here}" in text
+    assert f"- {theirs}: {there}" in text
     assert "- ?: not named" in text
     rows = _rows(report)
     assert rows["classical (full information)"][-1] == "A×1, B×1"
-    assert rows["maddpg"][-1] == "?×1, A×1"
+    assert rows["maddpg"][-1] == f"?×1, {ours}×1"
     # The mean of 123 ms and a planner's few ms: the record stands in the table as it is.
     assert float(rows["classical (full information)"][6].split()[0]) > 60
 
