@@ -170,9 +170,8 @@ class UAVSwarmEnv:
         s["target_heading"][:, idx] = (self._uniform(self.n_targets, n) * 8).long().clamp_(max=7)
         if threats:
             s["threat_pos"][..., idx] = torch.stack(threats, 1)
-        if (
-            c.threat_shield and c.shield_share < 1.0
-        ):  # drawn only then: the spawns stay as they were
+        # Drawn only with a share below 1, so that every other config spawns as it did.
+        if c.threat_shield and c.shield_share < 1.0:
             s["shield_on"][idx] = self._uniform(n) < c.shield_share
         self._begin(idx)
 
