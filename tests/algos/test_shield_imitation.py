@@ -19,9 +19,22 @@ from tests.algos.test_train import Recorder, tiny
 N = 3
 
 
-def learner(algo: str = "maddpg", weight: float = 1.0, **env: Any) -> MADDPG:
-    config = CONFIGS[algo](hidden=16, buffer_size=4000, batch_size=128, shield_imitation=weight)
+def learner(
+    algo: str = "maddpg", weight: float = 1.0, fields: dict[str, Any] | None = None, **env: Any
+) -> MADDPG:
+    """A small learner with imitation ``weight`` (and any other config ``fields``) in a
+    shielded 3a2o (with the ``env`` fields)."""
+    config = CONFIGS[algo](
+        hidden=16, buffer_size=4000, batch_size=128, shield_imitation=weight, **(fields or {})
+    )
     return LEARNERS[algo](config, scenario_config("3a2o", threat_shield=True, **env), seed=0)
+
+
+def fill(agent: MADDPG, steps: int) -> None:
+    """``steps`` steps of noisy flight in 64 environments, stored in the agent's replay."""
+    env = UAVSwarmEnv(agent.env_config, n_envs=64, seed=1)
+    agent.begin(64)
+    explore_and_store(agent, env, steps=steps, noise_std=0.8)
 
 
 def test_the_loss_counts_only_cut_moves_and_only_the_speed_above_the_flown() -> None:
@@ -47,9 +60,7 @@ def test_imitation_lowers_the_actors_speed_where_the_shield_cut(algo: str) -> No
     excess = {}
     for weight in (0.0, 50.0):
         agent = learner(algo, weight, threat_radius=0.35)
-        env = UAVSwarmEnv(agent.env_config, n_envs=64, seed=1)
-        agent.begin(64)
-        explore_and_store(agent, env, steps=40, noise_std=0.8)
+        fill(agent, steps=40)
         for _ in range(150):
             agent.update()
         rows = agent.buffer.data
@@ -93,19 +104,9 @@ def test_the_ramped_imitation_follows_the_zone_curriculum() -> None:
         ("ramped", 50.0, True),
         ("full", 50.0, False),
     ):
-        config = CONFIGS["maddpg"](
-            hidden=16,
-            buffer_size=4000,
-            batch_size=128,
-            zone_penalty_ramp=0.5,
-            shield_imitation=weight,
-            shield_imitation_ramp=ramped,
-        )
-        env_config = scenario_config("3a2o", threat_shield=True, threat_radius=0.35)
-        agent = LEARNERS["maddpg"](config, env_config, seed=0)
-        env = UAVSwarmEnv(env_config, n_envs=64, seed=1)
-        agent.begin(64)
-        explore_and_store(agent, env, steps=20, noise_std=0.8)
+        ramp = {"zone_penalty_ramp": 0.5, "shield_imitation_ramp": ramped}
+        agent = learner("maddpg", weight, ramp, threat_radius=0.35)
+        fill(agent, steps=20)
         agent.zone_penalty_scale = 0.0  # the curriculum's start
         for _ in range(5):
             agent.update()
