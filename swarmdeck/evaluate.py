@@ -17,7 +17,7 @@ from swarmdeck.algos.configs import ClassicalConfig
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.config import with_overrides
 from swarmdeck.env import make
-from swarmdeck.env.config import SCENARIOS, SHIELD_ONLY_FIELDS, EnvConfig
+from swarmdeck.env.config import SCENARIOS, EnvConfig, evaluation_fields
 from swarmdeck.env.core import UAVSwarmEnv
 from swarmdeck.train import CHECKPOINT
 
@@ -103,10 +103,7 @@ def evaluate(
     overrides = dict(overrides or {})
     if checkpoint is not None:
         learner, saved = load_learner(checkpoint)
-        trained = dict(saved["env_config"])
-        if overrides.get("threat_shield") is False:  # the shield's own fields go with it
-            trained = {k: v for k, v in trained.items() if k not in SHIELD_ONLY_FIELDS}
-        env_overrides = {**trained, **overrides}
+        env_overrides = evaluation_fields(saved["env_config"], overrides)
         if scenario is not None:
             sizes = {k: v for k, v in SCENARIOS[scenario].items() if env_overrides[k] != v}
             if sizes:

@@ -3,7 +3,9 @@ stand for.
 
 A *unit* is one run of the grid (scenario, method, seed, budget, settings). A finished unit
 leaves a *record*: one JSON file (``<records>/<scenario>/<method>/seed<k>.json``) with its
-spec, its evaluation, its training curves, one recorded episode and the machine it ran on.
+spec, its evaluation, its training curves, one recorded episode and the machine it ran on;
+and, under ``evals``, any evaluations under other environment fields (``reproduce
+--eval-set``: e.g. a policy trained with the shield, judged without it).
 Records are small enough to commit, and a unit whose record stands for it is never trained
 again. The classical planner's evaluations beside the grid are recorded likewise
 (``PlannerUnit``), so that a report's latencies each come from where they were measured. The
@@ -156,6 +158,22 @@ class PlannerUnit:
     def record_path(self, records: Path) -> Path:
         folder = "classical-full" if PLANNERS[self.name] else "classical-incomplete"
         return records / self.scenario / folder / f"seed{self.seed}.json"
+
+
+def eval_key(fields: dict[str, Any]) -> str:
+    """The name of an evaluation under other environment fields (``reproduce --eval-set``)
+    in a record's ``evals``: its assignments in name order, e.g. ``threat_shield=false``."""
+    return ", ".join(f"{k}={json.dumps(v)}" for k, v in sorted(fields.items()))
+
+
+def evaluation(record: dict[str, Any], key: str = "") -> dict[str, Any] | None:
+    """A record's evaluation: the one made as the run was trained (``key`` ""), or the one
+    under other fields named ``key`` (None if the record has none)."""
+    if not key:
+        found: dict[str, Any] = record["eval"]
+        return found
+    other: dict[str, Any] | None = record.get("evals", {}).get(key)
+    return other
 
 
 def machine() -> str:

@@ -6,7 +6,8 @@ all of them and puts the settings in a column: one table per scenario, one row p
 and settings, with the means ± 95 % intervals over seeds, and the classical planner's rows
 from its records (reports record its evaluations on the seeds of their learners), one per
 set of environment settings. It trains and evaluates nothing. A record that no longer stands
-for its run (made under other defaults) is left out and named.
+for its run (made under other defaults) is left out and named. A record's evaluations under
+other fields (``reproduce --eval-set``) get rows of their own beside its settings' row.
 """
 
 import argparse
@@ -22,6 +23,7 @@ from swarmdeck.records import (
     METHODS,
     PLANNERS,
     TABLE1_EPISODES,
+    evaluation,
     is_current,
     records_in,
     scenario_rank,
@@ -46,6 +48,7 @@ class Settings:
     episodes: int
     eval_episodes: int
     overrides: str  # canonical JSON of the overrides, so that settings can be compared
+    evaluated: str = ""  # an evaluation under other fields (records' evals), "" for the own
 
     def label(self) -> str:
         pairs = json.loads(self.overrides)
@@ -55,7 +58,8 @@ class Settings:
                 parts.append(f"{self.eval_episodes} evaluated")
         elif (self.episodes, self.eval_episodes) != (TABLE1_EPISODES, EVAL_EPISODES):
             parts.append(f"{self.episodes:,} episodes, {self.eval_episodes} evaluated")
-        return ", ".join(parts) or "defaults"
+        label = ", ".join(parts) or "defaults"
+        return f"{label}; **evaluated with `{self.evaluated}`**" if self.evaluated else label
 
 
 def gather(
@@ -72,17 +76,19 @@ def gather(
             if not is_current(spec):
                 stale.append(path)
                 continue
-            key = Settings(
-                spec["scenario"],
-                spec.get("method") or spec["name"],
-                spec.get("episodes", 0),
-                spec["eval_episodes"],
-                json.dumps(spec["overrides"], sort_keys=True),
-            )
-            seeds = rows.setdefault(key, {})
-            earlier = seeds.get(spec["seed"])
-            if earlier is None or earlier[0].get("finished", "") < record.get("finished", ""):
-                seeds[spec["seed"]] = (record, folder.name)
+            for evaluated in ["", *record.get("evals", {})]:
+                key = Settings(
+                    spec["scenario"],
+                    spec.get("method") or spec["name"],
+                    spec.get("episodes", 0),
+                    spec["eval_episodes"],
+                    json.dumps(spec["overrides"], sort_keys=True),
+                    evaluated,
+                )
+                seeds = rows.setdefault(key, {})
+                earlier = seeds.get(spec["seed"])
+                if earlier is None or earlier[0].get("finished", "") < record.get("finished", ""):
+                    seeds[spec["seed"]] = (record, folder.name)
     return rows, stale
 
 
@@ -108,7 +114,10 @@ def write_summary(data: Path, path: Path) -> int:
         "evaluation means, ± the 95 % interval over seeds (none for one seed); `maddpg+local` "
         "is MADDPG with CMD-MADDPG's global+local reward. Settings are the runs' `--set` "
         "overrides; *defaults* means none, and a budget other than the paper's (20,000 "
-        "episodes, 200 evaluated) is named. The classical planner's rows come from its "
+        "episodes, 200 evaluated) is named. A row *evaluated with* `field=value` is the same "
+        "runs judged again under those environment fields on the same evaluation seeds "
+        "(`reproduce --eval-set`; e.g. `threat_shield=false`: a policy trained with the "
+        "shield, flown without it). The classical planner's rows come from its "
         "evaluations on the seeds of the learners it was reported beside, and its settings are "
         "the environment's alone (it trains nothing: no training minutes); the plots are in "
         "each report. What each probe was for: [experiments.md](experiments.md).",
@@ -128,7 +137,8 @@ def write_summary(data: Path, path: Path) -> int:
         records = [by_seed[s][0] for s in sorted(by_seed)]
         reports = sorted({report for _, report in by_seed.values()})
         cells = [
-            format_interval(interval([r["eval"][m]["mean"] for r in records])) for m, _ in COLUMNS
+            format_interval(interval([_figure(r, key.evaluated, m) for r in records]))
+            for m, _ in COLUMNS
         ]
         minutes = (
             "—"
@@ -152,6 +162,13 @@ def write_summary(data: Path, path: Path) -> int:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n")
     return len(keys)
+
+
+def _figure(record: dict[str, Any], evaluated: str, metric: str) -> float:
+    """A record's mean of ``metric`` in its evaluation named ``evaluated`` ("" its own)."""
+    found = evaluation(record, evaluated)
+    assert found is not None  # gather keys only the evaluations a record has
+    return float(found[metric]["mean"])
 
 
 def _link(target: Path, docs: Path) -> str:

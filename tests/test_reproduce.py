@@ -17,7 +17,8 @@ from swarmdeck import reproduce
 from swarmdeck.evaluate import evaluate
 from swarmdeck.figures import image_tag
 from swarmdeck.records import Unit, block_means, grid, machine
-from swarmdeck.reproduce import coverage, main
+from swarmdeck.report import coverage
+from swarmdeck.reproduce import main
 from swarmdeck.scheduler import next_fitting, unit_bytes
 from tests.support import wait_for
 
@@ -386,6 +387,9 @@ def test_block_means() -> None:
         (["--jobs", "0"], "jobs"),
         (["--scenarios", "4a4o"], "scenarios"),
         (["--seeds", "-1"], "seeds"),
+        (["--eval-set", "actor_lr=0.1"], "eval-set: unknown field 'actor_lr'"),
+        (["--eval-set", "max_steps=0"], "max_steps"),
+        (["--eval-set", "shield_penalty=1.0"], "shield_penalty"),  # refused without the shield
     ],
 )
 def test_bad_arguments_are_refused_before_training(

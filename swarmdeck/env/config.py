@@ -256,6 +256,15 @@ class EnvConfig:
 SHIELD_ONLY_FIELDS = ("shield_penalty", "shield_share")
 
 
+def evaluation_fields(trained: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """The environment fields to evaluate a run trained with ``trained`` under
+    ``overrides``: the overrides win, and turning the shield off takes its own fields
+    (SHIELD_ONLY_FIELDS) with it."""
+    if overrides.get("threat_shield") is False:
+        trained = {k: v for k, v in trained.items() if k not in SHIELD_ONLY_FIELDS}
+    return {**trained, **overrides}
+
+
 #: Named scenarios "xayo": x targets (one UAV each) and y threat zones, as in the paper's figures.
 SCENARIOS: dict[str, dict[str, Any]] = {
     "3a2o": {"n_uavs": 3, "n_targets": 3, "n_threats": 2},
