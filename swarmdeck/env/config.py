@@ -120,6 +120,13 @@ class EnvConfig:
         lo=1e-6,
         hi=1.0,
     )
+    shield_slide: bool = spec(
+        False,
+        "Where threat_shield cuts a move, the rest of it goes on along the zone's margin "
+        "circle (its part towards the zone's centre dropped) instead of stopping, if that "
+        "keeps the UAV out of every zone's margin and inside the wall; the heading stands "
+        "as commanded. Flies round a zone as a reactive planner would, not through it.",
+    )
     shield_share: float = spec(
         1.0,
         "Share of the episodes in which threat_shield acts, drawn at each episode's start; "
@@ -233,6 +240,11 @@ class EnvConfig:
                 f"EnvConfig.shield_penalty: only paid with threat_shield=true, got "
                 f"{self.shield_penalty} without it"
             )
+        if self.shield_slide and not self.threat_shield:
+            raise ValueError(
+                "EnvConfig.shield_slide: slides the moves threat_shield cuts, so needs "
+                "threat_shield=true, got true without it"
+            )
         if self.shield_share < 1.0 and not self.threat_shield:
             raise ValueError(
                 f"EnvConfig.shield_share: the share of shielded episodes needs "
@@ -253,7 +265,7 @@ class EnvConfig:
 
 #: The fields that act only with ``threat_shield`` (and are refused without it): a checkpoint
 #: trained with the shield and evaluated without it leaves them at their defaults.
-SHIELD_ONLY_FIELDS = ("shield_penalty", "shield_share")
+SHIELD_ONLY_FIELDS = ("shield_penalty", "shield_share", "shield_slide")
 
 
 def evaluation_fields(trained: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:

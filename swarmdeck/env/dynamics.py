@@ -240,20 +240,21 @@ class StepKernel:
         boundary = (held != moved).any(0)
         shielded = torch.zeros_like(boundary)
         if c.threat_shield and c.n_threats > 0:
-            held, kept = self._shield(s, held)
-            speed, shielded = speed * kept, kept < 1.0
+            held, kept, shielded = self._shield(s, held)
+            speed = speed * kept
         s["uav_pos"], s["uav_heading"], s["uav_speed"] = held, heading, speed
         return boundary, shielded
 
-    def _shield(self, s: State, moved: Tensor) -> tuple[Tensor, Tensor]:
+    def _shield(self, s: State, moved: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """``EnvConfig.threat_shield``: the UAVs' positions after their moves (2, N, B) kept
-        out of the sensed threat zones they are outside of, and the fraction of each move kept
-        (N, B). The move is the straight segment from the UAV's position to where the wall's
-        clamp left it; one that crosses the circle ``shield_margin`` outside a zone's contact
-        circle stops at its first crossing (so a move that would pass right through a zone is
-        cut too), and one that starts inside that margin may only move outward. Should rounding
-        still leave the point inside a zone, the UAV stays where it was, outside every zone it
-        was not already in."""
+        out of the sensed threat zones they are outside of, the fraction of each move's length
+        flown (N, B), and where the shield cut a move (N, B). The move is the straight segment
+        from the UAV's position to where the wall's clamp left it; one that crosses the circle
+        ``shield_margin`` outside a zone's contact circle stops at its first crossing (so a
+        move that would pass right through a zone is cut too), and one that starts inside that
+        margin may only move outward. With ``shield_slide`` the rest of a cut move goes on
+        along that circle's tangent (``_slide``). Should rounding still leave the point inside
+        a zone, the UAV stays where it was, outside every zone it was not already in."""
         c = self.config
         pos = s["uav_pos"]
         reach = c.uav_radius + c.threat_radius
@@ -269,17 +270,58 @@ class StepKernel:
         disc = b.square() - a * q
         first = (-b - disc.clamp(min=0.0).sqrt()) / a
         crosses = outside & sensed & (b < 0) & (disc > 0) & (first < 1.0)
-        keep = torch.where(crosses, first.clamp(min=0.0), 1.0).amin(1)  # (N, B)
+        keep, zone = torch.where(crosses, first.clamp(min=0.0), 1.0).min(1)  # (N, B)
         shielded = pos + keep * (moved - pos)
+        cut = keep < 1.0
+        if c.shield_slide:
+            guarded = outside & sensed
+            shielded = self._slide(s, moved, shielded, keep, zone, start_sq, guarded)
         end = shielded[:, :, None] - s["threat_pos"][:, None]
         entered = (end.square().sum(0) < reach**2) & outside & sensed
         stay = entered.any(1)  # (N, B)
         shielded = torch.where(stay, pos, shielded)
-        keep = torch.where(stay, 0.0, keep)
+        cut = cut | stay
+        if c.shield_slide:  # the share of the move's length flown
+            length = (moved - pos).norm(dim=0)
+            flown = (shielded - pos).norm(dim=0) / length.clamp(min=1e-12)
+            keep = torch.where(length > 1e-12, flown.clamp(max=1.0), 1.0)
+        else:
+            keep = torch.where(stay, 0.0, keep)
         if c.shield_share < 1.0:  # the episodes that drew no shield fly as they would
             shielded = torch.where(s["shield_on"], shielded, moved)
             keep = torch.where(s["shield_on"], keep, 1.0)
-        return shielded, keep
+            cut = cut & s["shield_on"]
+        return shielded, keep, cut
+
+    def _slide(
+        self,
+        s: State,
+        moved: Tensor,
+        stopped: Tensor,
+        keep: Tensor,
+        zone: Tensor,
+        start_sq: Tensor,
+        guarded: Tensor,
+    ) -> Tensor:
+        """``EnvConfig.shield_slide``: from where the shield stopped a move (``stopped``,
+        ``keep`` of it flown, short of zone ``zone``'s margin circle), the rest of the move
+        without its part towards that zone's centre: along the circle's tangent, which never
+        leads inside it. The slid point stands only if it keeps out of every guarded zone's
+        margin circle that the UAV was outside of and comes no closer to one it was inside
+        of, and inside the arena's wall; else the move stops."""
+        c = self.config
+        pos = s["uav_pos"]
+        rest = (1.0 - keep) * (moved - pos)  # (2, N, B)
+        centre = s["threat_pos"].gather(1, zone[None].expand(2, -1, -1))  # (2, N, B)
+        normal = stopped - centre
+        normal = normal / normal.norm(dim=0).clamp(min=1e-12)
+        inward = (rest * normal).sum(0).clamp(max=0.0)
+        limit = c.arena_half_size - c.uav_radius
+        slid = (stopped + rest - inward * normal).clamp(-limit, limit)
+        gap = (slid[:, :, None] - s["threat_pos"][:, None]).square().sum(0)  # (N, K, B)
+        edge_sq = (c.uav_radius + c.threat_radius + c.shield_margin) ** 2
+        clear = (gap >= torch.clamp(start_sq, max=edge_sq) - 1e-6) | ~guarded
+        return torch.where(clear.all(1), slid, stopped)
 
     def _move_targets(self, s: State, u: Tensor) -> None:
         """Bernoulli switch among 8 headings, a speed drawn each step below the UAVs' (eq. 5),

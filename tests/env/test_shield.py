@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from swarmdeck.env import make
+from swarmdeck.env.config import evaluation_fields
 from swarmdeck.env.dynamics import obs_layout
 from tests.env.conftest import act, hand_env
 
@@ -97,11 +98,13 @@ def test_a_uav_already_inside_a_zone_is_free_to_fly_out_or_on() -> None:
     assert out.episode["shield_steps"][0].item() == 0.0
 
 
-def test_random_flight_never_enters_a_zone_with_the_shield() -> None:
+@pytest.mark.parametrize("slide", [False, True])
+def test_random_flight_never_enters_a_zone_with_the_shield(slide: bool) -> None:
     # Spawns keep every UAV out of the zones; with the shield none ever gets in.
     counts = {}
     for shield in (False, True):
-        env = make("3a2o", n_envs=64, seed=3, threat_shield=shield)
+        extra = {"shield_slide": True} if shield and slide else {}
+        env = make("3a2o", n_envs=64, seed=3, threat_shield=shield, **extra)
         gen = torch.Generator().manual_seed(0)
         tec = zone_steps = interventions = 0.0
         for _ in range(300):
@@ -117,6 +120,68 @@ def test_random_flight_never_enters_a_zone_with_the_shield() -> None:
     assert counts[False][2] == 0.0
     assert counts[True][:2] == (0.0, 0.0)
     assert counts[True][2] > 0
+    assert bool((env.uav_pos.abs() <= env.config.arena_half_size - env.config.uav_radius).all())
+
+
+def glance(slide: bool, steps: int) -> tuple[list[list[float]], float, float, list[float]]:
+    """A UAV flying east at full speed, 0.07 north of the line through a zone's centre 0.3
+    ahead, its heading held: its positions, the episode's tec and shield_steps, and the
+    speed it observes after each step."""
+    env = hand_env(
+        [[0.0, 0.07]],
+        [[-0.8, 0.8]],
+        threat_pos=[[0.3, 0.0]],
+        max_steps=steps,
+        threat_shield=True,
+        shield_slide=slide,
+    )
+    column = obs_layout(env.config)["own_speed"]
+    path, speeds = [], []
+    for _ in range(steps):
+        out = env.step(act((1.0, 0.0)))
+        path.append(env.uav_pos[0, 0].tolist())
+        speeds.append(out.obs[0, 0, column].item())
+    assert out.episode is not None
+    return path, out.episode["tec"][0].item(), out.episode["shield_steps"][0].item(), speeds
+
+
+def test_a_sliding_shield_flies_round_a_zone_where_the_stopping_one_sticks() -> None:
+    stuck, tec, _, _ = glance(False, 40)
+    assert tec == 0.0
+    assert stuck[-1][0] < 0.3 - 0.1  # held at the zone's western edge
+    path, tec, cuts, speeds = glance(True, 40)
+    assert tec == 0.0
+    assert cuts > 0
+    assert path[-1][0] > 0.3 + 0.1  # past the zone, east of it
+    reach = 0.14 + 1e-4  # contact distance and the default margin
+    gaps = [math.dist(p, (0.3, 0.0)) for p in path]
+    assert min(gaps) >= reach - 1e-5  # never inside the margin circle
+    # A slid move flies less than the command, and the UAV observes what it flew.
+    moves = [math.dist(a, b) for a, b in zip([[0.0, 0.07], *path], path, strict=False)]
+    slid = [i for i, m in enumerate(moves) if m < 0.02 - 1e-6]
+    assert slid
+    assert all(moves[i] > 0.0 for i in slid)
+    assert speeds[slid[0]] == pytest.approx(moves[slid[0]] / 0.02, abs=1e-4)
+
+
+def test_a_move_straight_at_a_zone_has_nothing_to_slide_and_stops() -> None:
+    stopped, slid = (
+        hand_env([[0.15, 0.0]], [[-0.8, 0.8]], threat_pos=[[0.3, 0.0]], threat_shield=True, **extra)
+        for extra in ({}, {"shield_slide": True})
+    )
+    for env in (stopped, slid):
+        env.step(act((1.0, 0.0)))
+    assert slid.uav_pos[0, 0].tolist() == pytest.approx(stopped.uav_pos[0, 0].tolist(), abs=1e-6)
+
+
+def test_a_sliding_shield_needs_the_shield_and_goes_with_it() -> None:
+    with pytest.raises(ValueError, match=r"EnvConfig.shield_slide: .*needs threat_shield=true"):
+        make("3a2o", shield_slide=True)
+    trained = {"threat_shield": True, "shield_slide": True, "shield_margin": 0.02}
+    assert evaluation_fields(trained, {"threat_shield": False}) == {
+        "threat_shield": False,
+        "shield_margin": 0.02,
+    }
 
 
 def test_a_sensing_range_that_misses_reachable_zones_is_refused() -> None:
