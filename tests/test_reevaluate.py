@@ -13,28 +13,17 @@ from swarmdeck.records import machine
 from swarmdeck.reevaluate import is_checkpoint_of
 from swarmdeck.reproduce import main
 from swarmdeck.summary import write_summary
+from tests.grid import grid_args
 
-TINY = ["--episodes", "2", "--eval-episodes", "2", "--set", "max_steps=10"]
 OTHER = "max_steps=4, threat_shield=false"  # the evaluation's name in records and tables
 
 
 def _grid(tmp_path: Path, *extra: str) -> int:
+    """Two seeds of MADDPG on 3a2o, on the tiny budget."""
     return main(
-        [
-            "--scenarios",
-            "3a2o",
-            "--seeds",
-            "0",
-            "1",
-            "--methods",
-            "maddpg",
-            *TINY,
-            *extra,
-            "--out",
-            str(tmp_path / "runs"),
-            "--report",
-            str(tmp_path / "docs" / "results.md"),
-        ]
+        grid_args(
+            tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "--methods", "maddpg", *extra
+        )
     )
 
 

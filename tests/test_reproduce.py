@@ -20,20 +20,8 @@ from swarmdeck.records import Unit, block_means, grid, machine
 from swarmdeck.report import coverage
 from swarmdeck.reproduce import main
 from swarmdeck.scheduler import next_fitting, unit_bytes
+from tests.grid import grid_args
 from tests.support import wait_for
-
-TINY = ["--episodes", "2", "--eval-episodes", "2", "--set", "max_steps=10"]
-
-
-def _args(tmp_path: Path, *extra: str) -> list[str]:
-    return [
-        *extra,
-        *TINY,
-        "--out",
-        str(tmp_path / "runs"),
-        "--report",
-        str(tmp_path / "docs" / "results.md"),
-    ]
 
 
 def _rows(report: Path) -> dict[str, list[str]]:
@@ -55,7 +43,7 @@ def test_tiny_reproduction_writes_the_report_and_its_records(tmp_path: Path) -> 
     report.parent.mkdir(parents=True)
     (tmp_path / "docs" / "results-other.md").write_text("# another report\n")
     code = main(
-        _args(
+        grid_args(
             tmp_path,
             "--scenarios",
             "3a2o",
@@ -112,7 +100,9 @@ def test_tiny_reproduction_writes_the_report_and_its_records(tmp_path: Path) -> 
 def test_a_recorded_run_is_not_trained_again_and_seeds_accumulate(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert main(_args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "--methods", "maddpg")) == 0
+    assert (
+        main(grid_args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "--methods", "maddpg")) == 0
+    )
     said = capsys.readouterr().out  # each run says when it starts and what it measured
     assert "reproduce: 3a2o maddpg seed 0: training 2 episodes" in said
     assert "reproduce: 3a2o maddpg seed 0: done" in said
@@ -121,7 +111,9 @@ def test_a_recorded_run_is_not_trained_again_and_seeds_accumulate(
     # The checkpoints are gone, as on a fresh checkout: the record alone stands for the run.
     for path in sorted((tmp_path / "runs").rglob("*"), reverse=True):
         path.unlink() if path.is_file() else path.rmdir()
-    assert main(_args(tmp_path, "--scenarios", "3a2o", "--seeds", "1", "--methods", "maddpg")) == 0
+    assert (
+        main(grid_args(tmp_path, "--scenarios", "3a2o", "--seeds", "1", "--methods", "maddpg")) == 0
+    )
     assert "seed 0: training" not in capsys.readouterr().out
     assert record.read_text() == first
     assert not (tmp_path / "runs/3a2o/maddpg/seed0").exists()
@@ -132,14 +124,14 @@ def test_a_recorded_run_is_not_trained_again_and_seeds_accumulate(
     assert "--seeds 1 --episodes" in text
 
     # --report-only trains nothing, and reports what there is.
-    assert main([*_args(tmp_path, "--scenarios", "3a2o", "--seeds", "2"), "--report-only"]) == 0
+    assert main([*grid_args(tmp_path, "--scenarios", "3a2o", "--seeds", "2"), "--report-only"]) == 0
     assert "training" not in capsys.readouterr().out
     assert not (tmp_path / "docs/data/results/3a2o/maddpg/seed2.json").exists()
     assert not list((tmp_path / "runs").glob("3a2o/*/seed2"))
     assert _rows(report)["maddpg"][0] == "2"
 
     # A record of another budget is not this report's: a third call at 3 episodes sees none.
-    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "--methods", "maddpg")
+    args = grid_args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "--methods", "maddpg")
     args[args.index("--episodes") + 1] = "3"
     assert main(args) == 0
     assert _rows(report)["maddpg"][0] == "1"
@@ -147,7 +139,7 @@ def test_a_recorded_run_is_not_trained_again_and_seeds_accumulate(
 
 
 def test_a_record_of_a_finely_set_field_matches_its_run_again(tmp_path: Path) -> None:
-    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "--methods", "maddpg")
+    args = grid_args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "--methods", "maddpg")
     args += ["--set", "actor_lr=0.000123456"]
     assert main(args) == 0
     record = tmp_path / "docs/data/results/3a2o/maddpg/seed0.json"
@@ -160,7 +152,9 @@ def test_a_record_of_a_finely_set_field_matches_its_run_again(tmp_path: Path) ->
 def test_a_record_made_under_other_defaults_is_trained_again_and_left_out(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "2", "--methods", "maddpg")
+    args = grid_args(
+        tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "2", "--methods", "maddpg"
+    )
     assert main(args) == 0
     path = {k: tmp_path / f"docs/data/results/3a2o/maddpg/seed{k}.json" for k in range(3)}
     record = json.loads(path[0].read_text())
@@ -181,7 +175,7 @@ def test_a_record_made_under_other_defaults_is_trained_again_and_left_out(
     capsys.readouterr()
 
     # Seeds 1 and 2 asked for: 1 is trained again, 2 is not; seed 0 stays out of the table.
-    again = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "1", "2", "--methods", "maddpg")
+    again = grid_args(tmp_path, "--scenarios", "3a2o", "--seeds", "1", "2", "--methods", "maddpg")
     assert main(again) == 0
     assert json.loads(path[1].read_text())["spec"]["configs"]["env"]["capture_bonus"] == 10.0
     assert path[2].read_text() == kept
@@ -194,7 +188,7 @@ def test_a_record_made_under_other_defaults_is_trained_again_and_left_out(
 def test_the_planners_evaluations_are_recorded_once_with_their_machine(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "--methods", "maddpg")
+    args = grid_args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "--methods", "maddpg")
     assert main(args) == 0
     records = tmp_path / "docs/data/results/3a2o"
     full = {k: records / f"classical-full/seed{k}.json" for k in (0, 1)}
@@ -245,7 +239,7 @@ def test_the_planners_evaluations_are_recorded_once_with_their_machine(
 
 
 def test_jobs_train_runs_in_parallel_processes(tmp_path: Path) -> None:
-    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "--methods", "maddpg")
+    args = grid_args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "--methods", "maddpg")
     assert main([*args, "--jobs", "2"]) == 0
     for seed in (0, 1):
         assert (tmp_path / f"docs/data/results/3a2o/maddpg/seed{seed}.json").exists()
@@ -266,7 +260,9 @@ def test_a_stopped_grid_leaves_checkpoints_to_resume_and_no_record(
 ) -> None:
     small = ["--set", "n_envs=8", "--set", "buffer_size=2000", "--set", "batch_size=32"]
     small += ["--set", "warmup_transitions=64", "--set", "hidden=16"]
-    args = _args(tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "2", "--methods", "maddpg")
+    args = grid_args(
+        tmp_path, "--scenarios", "3a2o", "--seeds", "0", "1", "2", "--methods", "maddpg"
+    )
     args[args.index("--episodes") + 1] = "100000"
     command = [sys.executable, "-m", "swarmdeck.cli", "reproduce", *args, *small, "--jobs", jobs]
     process = subprocess.Popen(
