@@ -103,8 +103,7 @@ def test_random_flight_never_enters_a_zone_with_the_shield(slide: bool) -> None:
     # Spawns keep every UAV out of the zones; with the shield none ever gets in.
     counts = {}
     for shield in (False, True):
-        extra = {"shield_slide": True} if shield and slide else {}
-        env = make("3a2o", n_envs=64, seed=3, threat_shield=shield, **extra)
+        env = make("3a2o", n_envs=64, seed=3, threat_shield=shield, shield_slide=shield and slide)
         gen = torch.Generator().manual_seed(0)
         tec = zone_steps = interventions = 0.0
         for _ in range(300):
@@ -166,8 +165,14 @@ def test_a_sliding_shield_flies_round_a_zone_where_the_stopping_one_sticks() -> 
 
 def test_a_move_straight_at_a_zone_has_nothing_to_slide_and_stops() -> None:
     stopped, slid = (
-        hand_env([[0.15, 0.0]], [[-0.8, 0.8]], threat_pos=[[0.3, 0.0]], threat_shield=True, **extra)
-        for extra in ({}, {"shield_slide": True})
+        hand_env(
+            [[0.15, 0.0]],
+            [[-0.8, 0.8]],
+            threat_pos=[[0.3, 0.0]],
+            threat_shield=True,
+            shield_slide=slide,
+        )
+        for slide in (False, True)
     )
     for env in (stopped, slid):
         env.step(act((1.0, 0.0)))
