@@ -114,7 +114,7 @@ def write_report(
     if siblings:
         lines.append("Other reports: " + ", ".join(f"[{n}]({n})" for n in siblings) + ".")
     lines.append("")
-    labels = machine_labels({**results, **{f"{s} also": rows for s, rows in (also or {}).items()}})
+    labels = machine_labels(results, also or {})
     lines += [
         "Each run's decision latency and training time were measured on the machine that made "
         "its record (the tables' last column; ×k: k seeds):",
@@ -157,11 +157,17 @@ def _table(rows: dict[str, Any], labels: dict[str, str], columns: list[str]) -> 
     return [*lines, ""]
 
 
-def machine_labels(results: dict[str, Any]) -> dict[str, str]:
+def machine_labels(*tables: dict[str, Any]) -> dict[str, str]:
     """A short label (A, B, ...; "?" for records that name none) for each machine the
-    tables' records were made on, in the order of their names."""
+    records of the tables ({scenario: rows}) were made on, in the order of their names."""
     names = sorted(
-        {m for rows in results.values() for row in rows.values() for m in row["machines"]}
+        {
+            m
+            for results in tables
+            for rows in results.values()
+            for row in rows.values()
+            for m in row["machines"]
+        }
     )
     named = [name for name in names if name]
     labels = {name: chr(ord("A") + i) if i < 26 else f"M{i}" for i, name in enumerate(named)}

@@ -149,18 +149,19 @@ def tabulate(
     classical planner's come from its records on the evaluation seeds of the learner runs
     tabulated; a seed without one is evaluated here and recorded."""
     key = eval_key(also or {})
+    evaluated = {
+        method: [(r, report) for r in recs if (report := evaluation(r, key)) is not None]
+        for method, recs in by_method.items()
+    }
     rows: dict[str, Any] = {}
-    for method, every in by_method.items():
-        recs = [r for r in every if evaluation(r, key) is not None]
-        if not recs:
+    for method, pairs in evaluated.items():
+        if not pairs:
             continue
-        reports = [evaluation(r, key) or {} for r in recs]
-        rows[method] = {m: _mean_over_seeds(reports, m) for m in COLUMNS}
+        recs = [r for r, _ in pairs]
+        rows[method] = {m: _mean_over_seeds([report for _, report in pairs], m) for m in COLUMNS}
         rows[method]["train_wall_s"] = interval([r["train"]["wall_s"] for r in recs])
         rows[method]["machines"] = _machines(recs, key)
-    seeds = sorted(
-        {r["spec"]["seed"] for recs in by_method.values() for r in recs if evaluation(r, key)}
-    )
+    seeds = sorted({r["spec"]["seed"] for pairs in evaluated.values() for r, _ in pairs})
     if not seeds:  # no run has that evaluation
         return rows
     env_overrides = {k: v for k, v in overrides.items() if k in EnvConfig.__dataclass_fields__}
