@@ -46,6 +46,11 @@ class MADDPG:
                 "shield_imitation: learns from the moves the threat shield cuts; train with "
                 "the environment's threat_shield=true (or set shield_imitation=0)"
             )
+        if config.shield_imitation_turn and not env_config.shield_slide:
+            raise ValueError(
+                "shield_imitation_turn: learns the turn of the moves the sliding shield "
+                "redirects; train with the environment's shield_slide=true"
+            )
         self.config = config
         self.env_config = env_config
         self.device = torch.device(config.device)
@@ -339,16 +344,40 @@ class MADDPG:
     def shield_excess(self, fresh: Tensor, batch: dict[str, Tensor]) -> Tensor:
         """(N,) ``shield_imitation``'s loss per agent: over the batch, the squared excess of
         each fresh speed command (``fresh`` (N, b, 2)) over the command of the speed flown,
-        on the transitions whose stored move the threat shield cut (zero on the others).
+        on the transitions whose stored move the threat shield cut (zero on the others); with
+        ``shield_imitation_turn``, plus the squared gap of the fresh turn command to the turn
+        of the move flown, on those of them whose UAV moved.
 
         The environment flies speed (command + 1) / 2 * max and observes the speed it flew,
         so a cut shows as a flown command below the stored one; uncut moves agree to float
         rounding."""
-        column = obs_layout(self.env_config)["own_speed"].start
-        flown = 2.0 * batch["next_obs"][..., column] - 1.0  # (b, N)
+        layout = obs_layout(self.env_config)
+        flown = 2.0 * batch["next_obs"][..., layout["own_speed"].start] - 1.0  # (b, N)
         cut = flown < batch["action"][..., 0] - 1e-4
         excess = torch.relu(fresh[..., 0] - flown.T) * cut.T.to(fresh.dtype)  # (N, b)
-        return excess.square().mean(1)
+        loss = excess.square()
+        if self.config.shield_imitation_turn:
+            turn, moved = self.flown_turn(batch)
+            gap = (fresh[..., 1] - turn.T) * (cut & moved).T.to(fresh.dtype)
+            loss = loss + gap.square()
+        return loss.mean(1)
+
+    def flown_turn(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """(b, N) the turn command that would have pointed each UAV's heading along the move
+        it flew (from its own position and heading at t to its position at t+1, as observed;
+        the turn rate bounds it to [-1, 1]), and (b, N) where it moved at all (a stopped move
+        has no direction). On a move nothing redirected it is the stored turn command: the
+        environment turns first and then flies along the new heading."""
+        layout = obs_layout(self.env_config)
+        pos, heading = layout["own_pos"], layout["own_heading"]
+        step = batch["next_obs"][..., pos] - batch["obs"][..., pos]  # (b, N, 2), scaled
+        cos, sin = batch["obs"][..., heading].unbind(-1)
+        # The move's angle in the UAV's heading frame at t: atan2(cross, dot).
+        ahead = step[..., 0] * cos + step[..., 1] * sin
+        left = step[..., 1] * cos - step[..., 0] * sin
+        turn = torch.atan2(left, ahead) / self.env_config.uav_max_turn_rate
+        moved = step.square().sum(-1) > 1e-10
+        return turn.clamp(-1.0, 1.0), moved
 
     def q_with_own_action(
         self, stored_in: Tensor, fresh: Tensor, stored: Tensor, critic: BatchedMLP | None = None

@@ -119,3 +119,71 @@ def test_the_ramped_imitation_follows_the_zone_curriculum() -> None:
     )
     with pytest.raises(ValueError, match=r"shield_imitation_ramp: .*needs both > 0"):
         CONFIGS["maddpg"](shield_imitation=1.0, shield_imitation_ramp=True)
+
+
+def sliding(algo: str = "maddpg", weight: float = 1.0, turn: bool = True) -> MADDPG:
+    """A turn-imitating learner (``shield_imitation_turn``) beside wide sliding-shield zones."""
+    fields = {"shield_imitation_turn": turn}
+    return learner(algo, weight, fields, threat_radius=0.35, shield_slide=True)
+
+
+def stored(agent: MADDPG) -> dict[str, torch.Tensor]:
+    """Every transition in the agent's replay."""
+    return {name: rows[: agent.buffer.size] for name, rows in agent.buffer.data.items()}
+
+
+def test_the_flown_turn_is_the_command_where_nothing_redirected_the_move_and_else_its_path() -> (
+    None
+):
+    agent = sliding()
+    fill(agent, steps=40)
+    batch = stored(agent)
+    turn, moved = agent.flown_turn(batch)
+    layout = obs_layout(agent.env_config)
+    column = layout["own_speed"].start
+    cut = 2.0 * batch["next_obs"][..., column] - 1.0 < batch["action"][..., 0] - 1e-4
+    limit = agent.env_config.arena_half_size - agent.env_config.uav_radius  # scale 1
+    after = batch["next_obs"][..., layout["own_pos"]]
+    walled = (after.abs() >= limit - 1e-6).any(-1)
+    free = ~cut & ~walled & moved
+    assert free.sum() > 1000
+    assert (cut & moved).sum() > 50
+    torch.testing.assert_close(turn[free], batch["action"][..., 1][free], atol=1e-2, rtol=0)
+    # A redirected move: the heading its turn gives points along the path flown.
+    redirected = cut & moved & ~walled & (turn.abs() < 1.0)
+    heading = batch["obs"][..., layout["own_heading"]]
+    angle = torch.atan2(heading[..., 1], heading[..., 0])
+    angle = angle + turn * agent.env_config.uav_max_turn_rate
+    step = after - batch["obs"][..., layout["own_pos"]]
+    along = torch.stack((angle.cos(), angle.sin()), -1)
+    cosine = (along * step).sum(-1) / step.norm(dim=-1)
+    assert redirected.sum() > 20
+    assert cosine[redirected].min() > 0.999
+    # ... and it is not the turn commanded: the slide changed the direction.
+    assert (turn - batch["action"][..., 1])[redirected].abs().max() > 0.1
+
+
+@pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
+def test_turn_imitation_brings_the_actors_turn_to_the_path_the_shield_let_fly(algo: str) -> None:
+    gaps = {}
+    for turn in (False, True):
+        agent = sliding(algo, weight=50.0, turn=turn)
+        fill(agent, steps=40)
+        for _ in range(150):
+            agent.update()
+        batch = stored(agent)
+        target, moved = agent.flown_turn(batch)
+        column = obs_layout(agent.env_config)["own_speed"].start
+        cut = 2.0 * batch["next_obs"][..., column] - 1.0 < batch["action"][..., 0] - 1e-4
+        with torch.no_grad():
+            fresh = torch.tanh(agent.actor_logits(agent.actor, batch, nxt=False))
+        gap = (fresh[..., 1].T - target)[cut & moved]
+        gaps[turn] = gap.square().mean().item()
+    assert gaps[True] < 0.5 * gaps[False]
+
+
+def test_turn_imitation_is_refused_without_the_slide_or_the_imitation() -> None:
+    with pytest.raises(ValueError, match=r"shield_imitation_turn: .*shield_slide=true"):
+        learner("maddpg", 1.0, {"shield_imitation_turn": True})
+    with pytest.raises(ValueError, match=r"shield_imitation_turn: .*needs shield_imitation > 0"):
+        CONFIGS["cmd-maddpg"](shield_imitation_turn=True)
