@@ -184,14 +184,16 @@ class MaddpgConfig:
         "so that the policy learns to fly and capture first and to stop short of the zones "
         "as the zone penalties come in. False: the full weight from the start.",
     )
-    shield_imitation_turn: bool = spec(
-        False,
-        "Teach the turn as well as the speed (with shield_imitation; needs the environment's "
-        "shield_slide): on a cut transition whose UAV moved, also the square of how far the "
-        "actor's turn command now is from the turn that points the heading along the move "
-        "the sliding shield let it fly (read from the own position in the observations at t "
-        "and t+1, clipped to the turn rate), so that the policy learns to steer round a zone "
-        "rather than only to slow at its edge. False: the speed alone.",
+    shield_imitation_of: str = spec(
+        "speed",
+        "What shield_imitation teaches on the moves the shield cut. speed: the speed flown "
+        "(the loss above). turn: the turn that points the heading along the move the sliding "
+        "shield let the UAV fly (read from the own position in the observations at t and t+1, "
+        "clipped to the turn rate; needs the environment's shield_slide), the square of how "
+        "far the actor's turn command now is from it, on the cut moves whose UAV moved, so "
+        "that the policy learns to steer round a zone rather than to slow at its edge. "
+        "speed+turn: both.",
+        choices=("speed", "turn", "speed+turn"),
     )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
@@ -212,11 +214,6 @@ class MaddpgConfig:
                 "shield_imitation_ramp: scales shield_imitation by the zone curriculum; needs "
                 f"both > 0, got shield_imitation={self.shield_imitation}, "
                 f"zone_penalty_ramp={self.zone_penalty_ramp}"
-            )
-        if self.shield_imitation_turn and self.shield_imitation == 0:
-            raise ValueError(
-                "shield_imitation_turn: adds the turn to shield_imitation's loss; needs "
-                "shield_imitation > 0"
             )
         if self.shield_imitation > 0 and self.n_step > 1:
             raise ValueError(

@@ -46,10 +46,11 @@ class MADDPG:
                 "shield_imitation: learns from the moves the threat shield cuts; train with "
                 "the environment's threat_shield=true (or set shield_imitation=0)"
             )
-        if config.shield_imitation_turn and not env_config.shield_slide:
+        if "turn" in config.shield_imitation_of and not env_config.shield_slide:
             raise ValueError(
-                "shield_imitation_turn: learns the turn of the moves the sliding shield "
-                "redirects; train with the environment's shield_slide=true"
+                f"shield_imitation_of: {config.shield_imitation_of!r} learns the turn of the "
+                "moves the sliding shield redirects; train with the environment's "
+                "shield_slide=true"
             )
         self.config = config
         self.env_config = env_config
@@ -342,11 +343,11 @@ class MADDPG:
         return per_agent.mean().item()
 
     def shield_excess(self, fresh: Tensor, batch: dict[str, Tensor]) -> Tensor:
-        """(N,) ``shield_imitation``'s loss per agent: over the batch, the squared excess of
-        each fresh speed command (``fresh`` (N, b, 2)) over the command of the speed flown,
-        on the transitions whose stored move the threat shield cut (zero on the others); with
-        ``shield_imitation_turn``, plus the squared gap of the fresh turn command to the turn
-        of the move flown, on those of them whose UAV moved.
+        """(N,) ``shield_imitation``'s loss per agent, over the batch, on the transitions whose
+        stored move the threat shield cut (zero on the others): as ``shield_imitation_of``
+        says, the squared excess of each fresh speed command (``fresh`` (N, b, 2)) over the
+        command of the speed flown, and/or the squared gap of the fresh turn command to the
+        turn of the move flown, on those cut moves whose UAV moved.
 
         The environment flies speed (command + 1) / 2 * max and observes the speed it flew,
         so a cut shows as a flown command below the stored one; uncut moves agree to float
@@ -354,9 +355,11 @@ class MADDPG:
         layout = obs_layout(self.env_config)
         flown = 2.0 * batch["next_obs"][..., layout["own_speed"].start] - 1.0  # (b, N)
         cut = flown < batch["action"][..., 0] - 1e-4
-        excess = torch.relu(fresh[..., 0] - flown.T) * cut.T.to(fresh.dtype)  # (N, b)
-        loss = excess.square()
-        if self.config.shield_imitation_turn:
+        teach = self.config.shield_imitation_of
+        loss = torch.zeros_like(fresh[..., 0])  # (N, b)
+        if "speed" in teach:
+            loss = loss + (torch.relu(fresh[..., 0] - flown.T) * cut.T.to(fresh.dtype)).square()
+        if "turn" in teach:
             turn, moved = self.flown_turn(batch)
             gap = (fresh[..., 1] - turn.T) * (cut & moved).T.to(fresh.dtype)
             loss = loss + gap.square()

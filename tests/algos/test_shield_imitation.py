@@ -1,5 +1,7 @@
 """``shield_imitation``: an actor loss that teaches the actors the threat shield's cuts."""
 
+import dataclasses
+import re
 from pathlib import Path
 from typing import Any
 
@@ -121,9 +123,10 @@ def test_the_ramped_imitation_follows_the_zone_curriculum() -> None:
         CONFIGS["maddpg"](shield_imitation=1.0, shield_imitation_ramp=True)
 
 
-def sliding(algo: str = "maddpg", weight: float = 1.0, turn: bool = True) -> MADDPG:
-    """A turn-imitating learner (``shield_imitation_turn``) beside wide sliding-shield zones."""
-    fields = {"shield_imitation_turn": turn}
+def sliding(algo: str = "maddpg", weight: float = 1.0, of: str = "turn") -> MADDPG:
+    """A learner imitating the shield's ``of`` (``shield_imitation_of``) beside wide
+    sliding-shield zones."""
+    fields = {"shield_imitation_of": of}
     return learner(algo, weight, fields, threat_radius=0.35, shield_slide=True)
 
 
@@ -166,8 +169,8 @@ def test_the_flown_turn_is_the_command_where_nothing_redirected_the_move_and_els
 @pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
 def test_turn_imitation_brings_the_actors_turn_to_the_path_the_shield_let_fly(algo: str) -> None:
     gaps = {}
-    for turn in (False, True):
-        agent = sliding(algo, weight=50.0, turn=turn)
+    for of in ("speed", "turn"):
+        agent = sliding(algo, weight=50.0, of=of)
         fill(agent, steps=40)
         for _ in range(150):
             agent.update()
@@ -178,12 +181,29 @@ def test_turn_imitation_brings_the_actors_turn_to_the_path_the_shield_let_fly(al
         with torch.no_grad():
             fresh = torch.tanh(agent.actor_logits(agent.actor, batch, nxt=False))
         gap = (fresh[..., 1].T - target)[cut & moved]
-        gaps[turn] = gap.square().mean().item()
-    assert gaps[True] < 0.5 * gaps[False]
+        gaps[of] = gap.square().mean().item()
+    assert gaps["turn"] < 0.5 * gaps["speed"]
 
 
-def test_turn_imitation_is_refused_without_the_slide_or_the_imitation() -> None:
-    with pytest.raises(ValueError, match=r"shield_imitation_turn: .*shield_slide=true"):
-        learner("maddpg", 1.0, {"shield_imitation_turn": True})
-    with pytest.raises(ValueError, match=r"shield_imitation_turn: .*needs shield_imitation > 0"):
-        CONFIGS["cmd-maddpg"](shield_imitation_turn=True)
+def test_the_speed_and_the_turn_terms_add_up_to_both() -> None:
+    agent = sliding(of="speed+turn")
+    fill(agent, steps=20)
+    batch = stored(agent)
+    with torch.no_grad():
+        fresh = torch.tanh(agent.actor_logits(agent.actor, batch, nxt=False))
+    terms = {}
+    for of in ("speed", "turn", "speed+turn"):
+        agent.config = dataclasses.replace(agent.config, shield_imitation_of=of)
+        terms[of] = agent.shield_excess(fresh, batch)
+    assert (terms["speed"] > 0).all()
+    assert (terms["turn"] > 0).all()
+    torch.testing.assert_close(terms["speed+turn"], terms["speed"] + terms["turn"])
+
+
+def test_turn_imitation_is_refused_without_the_slide() -> None:
+    for of in ("turn", "speed+turn"):
+        refusal = rf"shield_imitation_of: '{re.escape(of)}' .*shield_slide=true"
+        with pytest.raises(ValueError, match=refusal):
+            learner("maddpg", 1.0, {"shield_imitation_of": of})
+    with pytest.raises(ValueError, match=r"shield_imitation_of: .*one of"):
+        CONFIGS["cmd-maddpg"](shield_imitation_of="heading")
