@@ -1,4 +1,5 @@
-"""Where a trained policy flies into the threat zones, and whether its critic saw it coming.
+"""Where a trained policy flies into the threat zones, whether its critic saw it coming, and
+how its own moves fare against the threat shield it was trained with.
 
 ``swarmdeck diagnose --checkpoint DIR`` plays fresh episodes with the deterministic policy, one
 per environment, and looks at every zone entry (a UAV crossing into a threat zone it was
@@ -7,6 +8,12 @@ inside and how far its nearest free target was, and it sets the learner's critic
 the entering UAV, against the discounted return that UAV then actually got, G. A critic that
 foresees an entry has Q - G before it near its bias elsewhere; one that does not overestimates
 by about the penalties the entry cost, and its actor gets no gradient away from the zone.
+
+A policy trained with ``threat_shield`` is played with it, as trained, and the report also
+says how often the shield cut its moves, how far its speed command was above the speed the
+shield let it fly, and, with ``shield_slide``, how far its turn command was from the turn
+along the path the shield let it fly (what ``shield_imitation`` teaches): the gap a policy
+must close before it can fly without the shield.
 """
 
 import statistics
@@ -19,6 +26,7 @@ from torch import Tensor
 
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.env import make
+from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import UAVSwarmEnv
 from swarmdeck.evaluate import interval, load_learner
 
@@ -56,6 +64,11 @@ class Played:
     """(T, B) the environment's episode was still running at the step."""
     episode_tec: Tensor
     """(B,) the environment's own ``tec`` of each episode, to check the entries against."""
+    shield: dict[str, Tensor] | None = None
+    """With ``threat_shield``, (T, B, N) each step's ``cut`` (the shield cut the UAV's move),
+    ``moved`` (it moved at all), ``speed`` (its speed command), ``flown`` (the command of the
+    speed flown), ``turn`` (its turn command) and ``flown_turn`` (the turn along the move
+    flown)."""
 
 
 def discounted_returns(reward: Tensor, live: Tensor, gamma: float) -> Tensor:
@@ -83,11 +96,15 @@ def play(learner: MADDPG, env: UAVSwarmEnv) -> Played:
     entries: list[Entry] = []
     ongoing: dict[tuple[int, int, int], Entry] = {}
     qs, rewards, lives = [], [], []
+    shield: dict[str, list[Tensor]] = {}
     for step in range(env.config.max_steps):
         actions = learner.act(obs)
         out = env.step(actions)
         batch = learner.transition(obs, actions, out)  # what the replay would store
         qs.append(learner.critic_q(batch).T)
+        if env.config.threat_shield:
+            for name, rows in _shield_step(learner, batch).items():
+                shield.setdefault(name, []).append(rows)
         rewards.append(out.reward)
         s = env.state  # each step makes a new state dict
         lives.append(running.clone())
@@ -109,7 +126,26 @@ def play(learner: MADDPG, env: UAVSwarmEnv) -> Played:
         obs = out.obs
         if not bool(running.any()):
             break
-    return Played(entries, torch.stack(qs), torch.stack(rewards), torch.stack(lives), episode_tec)
+    stacked = {name: torch.stack(rows) for name, rows in shield.items()} if shield else None
+    return Played(
+        entries, torch.stack(qs), torch.stack(rewards), torch.stack(lives), episode_tec, stacked
+    )
+
+
+def _shield_step(learner: MADDPG, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+    """One step's (B, N) rows of ``Played.shield``, from the transition the replay would
+    store (the action in it is the policy's own: nothing explores here)."""
+    flown, cut = learner.shield_cut(batch)
+    turn, moved = learner.flown_turn(batch)
+    action = batch["action"]
+    return {
+        "cut": cut,
+        "moved": moved,
+        "speed": action[..., 0],
+        "flown": flown,
+        "turn": action[..., 1],
+        "flown_turn": turn,
+    }
 
 
 def _nearest_free_target(state: dict[str, Tensor], uav: int, b: int) -> float:
@@ -167,6 +203,29 @@ def diagnose(checkpoint: Path, episodes: int, seed: int = 777) -> dict[str, Any]
             **_inside(played, bias, returns, learner.config.gamma),
         },
     }
+    if played.shield is not None:
+        report["shield"] = _shield_report(played.shield, played.live, learner.env_config)
+    return report
+
+
+def _shield_report(shield: dict[str, Tensor], live: Tensor, config: EnvConfig) -> dict[str, Any]:
+    """The share of the UAVs' moves the shield cut, and on the cut ones the speed command
+    against the speed flown and (with ``shield_slide``, on those that moved) the turn
+    command's gap to the turn along the path flown, in command units (1 = the turn rate)."""
+    live = live[..., None].expand_as(shield["cut"])
+    cut = shield["cut"] & live
+    steered = cut & shield["moved"]
+    report: dict[str, Any] = {
+        "slide": config.shield_slide,
+        "moves": int(live.sum()),
+        "cut_share": float(cut.sum() / live.sum().clamp(min=1)),
+        "speed_command_cut": _median_and_mean(shield["speed"][cut].tolist()),
+        "speed_flown_cut": _median_and_mean(shield["flown"][cut].tolist()),
+        "turn_gap_cut": None,
+    }
+    if config.shield_slide:
+        gap = (shield["turn"] - shield["flown_turn"])[steered].abs()
+        report["turn_gap_cut"] = _median_and_mean(gap.tolist())
     return report
 
 
@@ -245,4 +304,17 @@ def describe(report: dict[str, Any]) -> str:
             f"(G {figure(critic['return_inside'][key])}; one-step error Q - (r + gamma Q') "
             f"{figure(critic['td_error_inside'][key])})"
         )
+    shield = report.get("shield")
+    if shield is not None:
+        lines += [
+            f"  threat shield (as trained{', sliding' if shield['slide'] else ''}): "
+            f"{shield['cut_share']:.2%} of {shield['moves']} moves cut",
+            f"    speed command on a cut move: {figure(shield['speed_command_cut'])} "
+            f"(the speed flown: {figure(shield['speed_flown_cut'])}; -1 stop, 1 full speed)",
+        ]
+        if shield["turn_gap_cut"] is not None:
+            lines.append(
+                "    |turn command - turn along the path flown| on a cut move: "
+                f"{figure(shield['turn_gap_cut'])} (1 = the turn rate)"
+            )
     return "\n".join(lines)

@@ -352,9 +352,7 @@ class MADDPG:
         The environment flies speed (command + 1) / 2 * max and observes the speed it flew,
         so a cut shows as a flown command below the stored one; uncut moves agree to float
         rounding."""
-        layout = obs_layout(self.env_config)
-        flown = 2.0 * batch["next_obs"][..., layout["own_speed"].start] - 1.0  # (b, N)
-        cut = flown < batch["action"][..., 0] - 1e-4
+        flown, cut = self.shield_cut(batch)
         teach = self.config.shield_imitation_of
         loss = torch.zeros_like(fresh[..., 0])  # (N, b)
         if "speed" in teach:
@@ -364,6 +362,14 @@ class MADDPG:
             gap = (fresh[..., 1] - turn.T) * (cut & moved).T.to(fresh.dtype)
             loss = loss + gap.square()
         return loss.mean(1)
+
+    def shield_cut(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """(b, N) the speed command of the speed each UAV flew (from the next observation's own
+        speed), and (b, N) where it is below the stored command: where the shield cut the
+        move."""
+        column = obs_layout(self.env_config)["own_speed"].start
+        flown = 2.0 * batch["next_obs"][..., column] - 1.0
+        return flown, flown < batch["action"][..., 0] - 1e-4
 
     def flown_turn(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
         """(b, N) the turn command that would have pointed each UAV's heading along the move

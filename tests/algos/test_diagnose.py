@@ -13,7 +13,16 @@ from torch import Tensor
 from swarmdeck.algos import CONFIGS
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.cli import main
-from swarmdeck.diagnose import INSIDE, LAGS, Entry, Played, _inside, discounted_returns, play
+from swarmdeck.diagnose import (
+    INSIDE,
+    LAGS,
+    Entry,
+    Played,
+    _inside,
+    _shield_report,
+    discounted_returns,
+    play,
+)
 from swarmdeck.env import make
 
 
@@ -96,12 +105,64 @@ def test_play_finds_each_entry_where_the_environment_counts_one() -> None:
     assert bool(played.live.all())  # both episodes ran to the step limit
 
 
+@pytest.mark.parametrize("slide", [True, False])
+def test_play_sees_the_shield_cut_and_redirect_a_move_at_a_zone(slide: bool) -> None:
+    # UAV 0 flies east at y = 0 past a zone centred 0.1 off its path, inside the contact
+    # radius 0.14: the shield cuts its moves there (and with the slide sends it round the
+    # zone, off the heading it keeps commanding). The other UAVs fly far from the zone.
+    fields: dict[str, Any] = {
+        "n_threats": 1,
+        "max_steps": 40,
+        "target_max_speed": 0.0,
+        "target_min_speed": 0.0,
+        "threat_shield": True,
+        "shield_slide": slide,
+    }
+    env = make("3a2o", n_envs=1, seed=0, auto_reset=False, **fields)
+    env.place(
+        uav_pos=torch.tensor([[[-0.3, 0.0], [-0.9, 0.5], [-0.9, -0.5]]]),
+        uav_heading=torch.zeros(1, 3),
+        target_pos=torch.tensor([[[0.9, 0.9], [0.9, -0.9], [0.9, 0.0]]]),
+        threat_pos=torch.tensor([[[0.0, 0.1]]]),
+    )
+    learner = FlyStraight(CONFIGS["maddpg"](hidden=8, buffer_size=1000), env.config)
+    played = play(learner, env)
+    assert played.entries == []
+    assert played.shield is not None
+    cut = played.shield["cut"]  # (T, B, N)
+    assert bool(cut[:, 0, 0].any())
+    assert not bool(cut[:, 0, 1:].any())
+    steered = cut & played.shield["moved"]
+    report = _shield_report(played.shield, played.live, env.config)
+    assert report["moves"] == 40 * 3
+    assert report["cut_share"] == pytest.approx(float(cut.sum()) / (40 * 3))
+    assert report["speed_command_cut"]["mean"] == pytest.approx(1.0)  # full speed ahead
+    assert report["speed_flown_cut"]["mean"] < 1.0
+    if slide:
+        # Commanded never to turn, it flew round the zone: the gap is the turn it flew.
+        assert bool(steered[:, 0, 0].any())
+        turn = played.shield["flown_turn"][steered]
+        assert report["turn_gap_cut"]["mean"] == pytest.approx(float(turn.abs().mean()))
+        assert report["turn_gap_cut"]["mean"] > 0.05
+    else:  # a stopped move's direction is the heading's: there is no turn to measure
+        assert report["slide"] is False
+        assert report["turn_gap_cut"] is None
+
+
+#: Zones an untrained policy runs into within an episode.
+WIDE_ZONES = ("threat_radius=0.3", "max_steps=100")
+
+
 @pytest.fixture(scope="module")
 def checkpoints(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """A tiny trained run of each learner."""
     runs = {}
-    for algo in ("maddpg", "cmd-maddpg"):
-        out = tmp_path_factory.mktemp(algo)
+    for name, algo, extra in (
+        ("maddpg", "maddpg", ()),
+        ("cmd-maddpg", "cmd-maddpg", ()),
+        ("sliding", "cmd-maddpg", ("threat_shield=true", "shield_slide=true", *WIDE_ZONES)),
+    ):
+        out = tmp_path_factory.mktemp(name)
         argv = ["train", "--algo", algo, "--episodes", "16", "--out", str(out), "--quiet"]
         for pair in (
             "n_envs=8",
@@ -111,10 +172,11 @@ def checkpoints(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
             "buffer_size=2000",
             "hidden=16",
             "twin_critics=true",
+            *extra,
         ):
             argv += ["--set", pair]
         assert main(argv) == 0
-        runs[algo] = out
+        runs[name] = out
     return runs
 
 
@@ -136,8 +198,28 @@ def test_the_command_line_reports_entries_and_the_critics_bias(
     assert set(inside) == {f"{k}_inside" for k in INSIDE}
     if report["entries"] > 0:
         assert report["steps_inside"]["mean"] >= 1
+    assert "shield" not in report  # trained without the shield
     assert main(argv[:-1]) == 0  # and as text
     assert "zone entries in 64 episodes" in capsys.readouterr().out
+
+
+def test_a_shield_trained_policy_is_played_with_its_shield_and_its_gap_reported(
+    checkpoints: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    capsys.readouterr()
+    argv = ["diagnose", "--checkpoint", str(checkpoints["sliding"]), "--episodes", "16"]
+    assert main([*argv, "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    shield = report["shield"]
+    assert shield["slide"] is True
+    assert shield["moves"] == 16 * 100 * 3  # every UAV's every step of every episode
+    assert shield["cut_share"] > 0  # wide zones and an untrained policy
+    assert report["entries"] == 0  # played with the shield, as trained
+    assert shield["turn_gap_cut"]["n"] > 0
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "threat shield (as trained, sliding)" in text
+    assert "|turn command - turn along the path flown| on a cut move" in text
 
 
 @pytest.mark.parametrize(
