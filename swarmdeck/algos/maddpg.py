@@ -354,14 +354,13 @@ class MADDPG:
         rounding."""
         flown, cut = self.shield_cut(batch)
         teach = self.config.shield_imitation_of
-        loss = torch.zeros_like(fresh[..., 0])  # (N, b)
+        terms = []  # (N, b) each
         if "speed" in teach:
-            loss = loss + (torch.relu(fresh[..., 0] - flown.T) * cut.T.to(fresh.dtype)).square()
+            terms.append(torch.relu(fresh[..., 0] - flown.T) * cut.T.to(fresh.dtype))
         if "turn" in teach:
             turn, moved = self.flown_turn(batch)
-            gap = (fresh[..., 1] - turn.T) * (cut & moved).T.to(fresh.dtype)
-            loss = loss + gap.square()
-        return loss.mean(1)
+            terms.append((fresh[..., 1] - turn.T) * (cut & moved).T.to(fresh.dtype))
+        return torch.stack(terms).square().sum(0).mean(1)
 
     def shield_cut(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
         """(b, N) the speed command of the speed each UAV flew (from the next observation's own

@@ -39,6 +39,11 @@ def fill(agent: MADDPG, steps: int) -> None:
     explore_and_store(agent, env, steps=steps, noise_std=0.8)
 
 
+def stored(agent: MADDPG) -> dict[str, torch.Tensor]:
+    """Every transition in the agent's replay."""
+    return {name: rows[: agent.buffer.size] for name, rows in agent.buffer.data.items()}
+
+
 def test_the_loss_counts_only_cut_moves_and_only_the_speed_above_the_flown() -> None:
     agent = learner()
     column = obs_layout(agent.env_config)["own_speed"].start
@@ -65,8 +70,7 @@ def test_imitation_lowers_the_actors_speed_where_the_shield_cut(algo: str) -> No
         fill(agent, steps=40)
         for _ in range(150):
             agent.update()
-        rows = agent.buffer.data
-        batch = {name: store[: agent.buffer.size] for name, store in rows.items()}
+        batch = stored(agent)
         with torch.no_grad():
             fresh = torch.tanh(agent.actor_logits(agent.actor, batch, nxt=False))
         excess[weight] = agent.shield_excess(fresh, batch).mean().item()
@@ -130,11 +134,6 @@ def sliding(algo: str = "maddpg", weight: float = 1.0, of: str = "turn") -> MADD
     return learner(algo, weight, fields, threat_radius=0.35, shield_slide=True)
 
 
-def stored(agent: MADDPG) -> dict[str, torch.Tensor]:
-    """Every transition in the agent's replay."""
-    return {name: rows[: agent.buffer.size] for name, rows in agent.buffer.data.items()}
-
-
 def test_the_flown_turn_is_the_command_where_nothing_redirected_the_move_and_else_its_path() -> (
     None
 ):
@@ -143,8 +142,7 @@ def test_the_flown_turn_is_the_command_where_nothing_redirected_the_move_and_els
     batch = stored(agent)
     turn, moved = agent.flown_turn(batch)
     layout = obs_layout(agent.env_config)
-    column = layout["own_speed"].start
-    cut = 2.0 * batch["next_obs"][..., column] - 1.0 < batch["action"][..., 0] - 1e-4
+    _, cut = agent.shield_cut(batch)
     limit = agent.env_config.arena_half_size - agent.env_config.uav_radius  # scale 1
     after = batch["next_obs"][..., layout["own_pos"]]
     walled = (after.abs() >= limit - 1e-6).any(-1)
@@ -176,8 +174,7 @@ def test_turn_imitation_brings_the_actors_turn_to_the_path_the_shield_let_fly(al
             agent.update()
         batch = stored(agent)
         target, moved = agent.flown_turn(batch)
-        column = obs_layout(agent.env_config)["own_speed"].start
-        cut = 2.0 * batch["next_obs"][..., column] - 1.0 < batch["action"][..., 0] - 1e-4
+        _, cut = agent.shield_cut(batch)
         with torch.no_grad():
             fresh = torch.tanh(agent.actor_logits(agent.actor, batch, nxt=False))
         gap = (fresh[..., 1].T - target)[cut & moved]
