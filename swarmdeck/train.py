@@ -22,6 +22,7 @@ import torch
 from swarmdeck.algos import LEARNERS, learner_config
 from swarmdeck.algos.common import exploration_std, ramp
 from swarmdeck.algos.maddpg import MADDPG
+from swarmdeck.allocator import keep_freed_memory
 from swarmdeck.env import make
 from swarmdeck.env.core import UAVSwarmEnv
 from swarmdeck.signals import stop_signals_handled
@@ -148,6 +149,7 @@ def stop_on_interrupt(reporter: FileReporter, name: str) -> Iterator[None]:
 
 def build(spec: TrainSpec) -> tuple[MADDPG, UAVSwarmEnv]:
     """The learner and the batched env of a run, from its spec (bad fields raise ValueError)."""
+    keep_freed_memory()  # the updates' churn of tensors reuses the heap (swarmdeck.allocator)
     config, env_overrides = learner_config(spec.algo, spec.overrides)
     env = make(
         spec.scenario,

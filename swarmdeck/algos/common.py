@@ -165,9 +165,13 @@ PRIORITY_EPS = 1e-3
 
 
 class ReplayBuffer:
-    """A ring of preallocated tensors; ``add`` writes a batch of transitions, ``sample`` reads.
+    """A ring of preallocated transitions; ``add`` writes a batch of them, ``sample`` reads.
 
-    ``specs`` maps each field to the shape of one transition's value (e.g. obs: (N, D)).
+    ``specs`` maps each field to the shape of one transition's value (e.g. obs: (N, D)). The
+    ring is one float32 table, a row per transition with every field's values side by side,
+    and ``data[name]`` is the view of its field's columns, shaped (capacity, *shape): a batch
+    is drawn with one gather of whole rows, not one per field (on the 3a2o replay of a million
+    CMD-MADDPG transitions, one gather took a third of the time of the ten, docs/benchmarks.md).
     With ``flagged_share`` > 0 the ring also keeps the positions of the transitions ``add``
     was told are flagged (rare events, such as a UAV meeting a threat zone), and ``sample``
     draws that share of each batch from them, the rest uniformly from all. With
@@ -187,9 +191,15 @@ class ReplayBuffer:
     ) -> None:
         self.capacity = capacity
         self.device = device
-        self.data = {
-            name: torch.zeros((capacity, *shape), device=device) for name, shape in specs.items()
-        }
+        self.columns: dict[str, tuple[slice, tuple[int, ...]]] = {}
+        """Each field's columns of the table and the shape of one transition's value."""
+        width = 0
+        for name, shape in specs.items():
+            size = math.prod(shape)
+            self.columns[name] = (slice(width, width + size), shape)
+            width += size
+        self.table = torch.zeros((capacity, width), device=device)
+        self.data = {name: self._field(self.table, name) for name in specs}
         self.cursor = 0
         self.size = 0
         self.flagged_share = flagged_share
@@ -218,8 +228,8 @@ class ReplayBuffer:
         ``flags`` (n,) bool marks the flagged ones (kept only with ``flagged_share`` > 0)."""
         n = next(iter(batch.values())).shape[0]
         index = (self.cursor + torch.arange(n, device=self.device)) % self.capacity
-        for name, store in self.data.items():
-            store[index] = batch[name].to(store.dtype)
+        rows = [batch[name].reshape(n, -1).to(self.table.dtype) for name in self.columns]
+        self.table[index] = torch.cat(rows, 1)
         if self.priorities is not None:
             self.priorities[index] = self.max_priority
         self.cursor = (self.cursor + n) % self.capacity
@@ -254,7 +264,17 @@ class ReplayBuffer:
             )
             slots = (self.first_flag + pick) % self.capacity
             index[:n_flagged] = self.flag_ids[slots] % self.capacity
-        return {name: store[index] for name, store in self.data.items()}
+        return self.rows(index)
+
+    def rows(self, index: Tensor) -> dict[str, Tensor]:
+        """The transitions in rows ``index`` (b,), each field (b, *shape), contiguous."""
+        rows = self.table[index]
+        return {name: self._field(rows, name).contiguous() for name in self.columns}
+
+    def _field(self, rows: Tensor, name: str) -> Tensor:
+        """Field ``name``'s view of ``rows`` (n, width): (n, *shape)."""
+        columns, shape = self.columns[name]
+        return rows[:, columns].view(rows.shape[0], *shape)
 
     def sample_prioritized(
         self, batch_size: int, generator: torch.Generator, beta: float
@@ -269,7 +289,7 @@ class ReplayBuffer:
         u = torch.rand(batch_size, generator=generator, device=self.device, dtype=torch.float64)
         index = torch.searchsorted(cdf, u * total).clamp_(max=self.size - 1)
         weight = (p[index] / p.min()).pow(-beta).to(torch.float32)
-        return {name: store[index] for name, store in self.data.items()}, index, weight
+        return self.rows(index), index, weight
 
     def update_priorities(self, index: Tensor, td_error: Tensor) -> None:
         """Set rows ``index`` to the priority of their latest |TD errors| (same shape)."""
@@ -283,10 +303,13 @@ class ReplayBuffer:
         tensors, whole, not copies. A copy of the used rows would double the replay's memory
         while a checkpoint is written, and on the larger scenarios the replay alone is
         gigabytes (10a5o: 8.1 GB for MADDPG at the default capacity; a run was killed for
-        memory that way). The rows past ``size`` are saved too, as zeros."""
+        memory that way). The rows past ``size`` are saved too, as zeros. ``data`` holds each
+        field's view of ``table``; the file stores the table once."""
         state: dict[str, object] = {
             "cursor": self.cursor,
             "size": self.size,
+            "table": self.table,
+            "fields": list(self.columns),
             "data": dict(self.data),
         }
         if self.flag_ids is not None:
@@ -304,10 +327,15 @@ class ReplayBuffer:
         """Restore what ``state_dict`` saved."""
         self.cursor = int(state["cursor"])  # type: ignore[call-overload]
         self.size = int(state["size"])  # type: ignore[call-overload]
-        data = state["data"]
-        assert isinstance(data, dict)
-        for name, values in data.items():
-            self.data[name][: self.size] = values[: self.size]
+        table = state.get("table")
+        same_layout = state.get("fields") == list(self.columns)
+        if isinstance(table, Tensor) and same_layout and table.shape[1:] == self.table.shape[1:]:
+            self.table[: self.size] = table[: self.size]
+        else:  # saved before the ring was one table (or by another layout): field by field
+            data = state["data"]
+            assert isinstance(data, dict)
+            for name, values in data.items():
+                self.data[name][: self.size] = values[: self.size]
         flags = state.get("flags")
         if self.flag_ids is not None:
             if not isinstance(flags, dict):

@@ -126,3 +126,55 @@ def test_replay_bytes_counts_the_flag_ring(algo: str) -> None:
     assert buffer.flag_ids is not None
     allocated = sum(t.nbytes for t in buffer.data.values()) + buffer.flag_ids.nbytes
     assert LEARNERS[algo].replay_bytes(config, env_config) == allocated
+
+
+SPECS = {"obs": (2, 3), "action": (2, 2), "done": ()}
+
+
+def numbered(start: int, n: int) -> dict[str, torch.Tensor]:
+    """``n`` transitions whose every value encodes its transition's number (start, ...)."""
+    ids = torch.arange(start, start + n, dtype=torch.float32)
+    return {
+        "obs": ids[:, None, None] + torch.arange(6.0).reshape(2, 3) / 10,
+        "action": -ids[:, None, None] - torch.arange(4.0).reshape(2, 2) / 10,
+        "done": ids,
+    }
+
+
+def test_a_sampled_transitions_fields_all_come_from_the_one_transition_added() -> None:
+    buffer = ReplayBuffer(8, SPECS, CPU)
+    buffer.add(numbered(0, 5))
+    buffer.add(numbered(5, 6))  # wraps: 11 added, rows hold 3..10
+    batch = buffer.sample(64, torch.Generator().manual_seed(0))
+    ids = batch["done"]
+    assert set(ids.long().tolist()) <= set(range(3, 11))
+    expected = numbered(0, 11)
+    for name, values in batch.items():
+        assert values.shape == (64, *SPECS[name])
+        assert values.is_contiguous()
+        assert torch.equal(values, expected[name][ids.long()])
+
+
+def test_the_fields_are_views_of_one_table_saved_once() -> None:
+    buffer = ReplayBuffer(8, SPECS, CPU)
+    buffer.add(numbered(0, 5))
+    assert buffer.table.shape == (8, 6 + 4 + 1)
+    for view in buffer.data.values():
+        assert view.untyped_storage().data_ptr() == buffer.table.untyped_storage().data_ptr()
+    state = buffer.state_dict()
+    restored = ReplayBuffer(8, SPECS, CPU)
+    restored.load_state_dict(state)
+    assert torch.equal(restored.table, buffer.table)
+
+
+def test_a_replay_saved_field_by_field_loads_into_the_table() -> None:
+    # Checkpoints written before the ring was one table hold a tensor per field.
+    buffer = ReplayBuffer(8, SPECS, CPU)
+    buffer.add(numbered(0, 5))
+    old = {"cursor": 5, "size": 5, "data": {k: v.clone() for k, v in buffer.data.items()}}
+    restored = ReplayBuffer(8, SPECS, CPU)
+    restored.load_state_dict(old)
+    assert torch.equal(restored.table, buffer.table)
+    a = buffer.sample(32, torch.Generator().manual_seed(3))
+    b = restored.sample(32, torch.Generator().manual_seed(3))
+    assert all(torch.equal(a[k], b[k]) for k in SPECS)
