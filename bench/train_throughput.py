@@ -182,6 +182,7 @@ def trainer_slice(algo: str, warmup: int, episodes: int, full_checkpoint: bool) 
         "hidden": config.hidden,
         "actor_params_per_agent": params_per_agent(learner.actor, learner.n_agents),
         "critic_params_per_agent": params_per_agent(learner.critic, learner.n_agents),
+        "swarmdeck_source": trainer.__file__,  # which tree's code ran (bench/train_ab.py)
     }
 
 
