@@ -192,7 +192,7 @@ class MaddpgConfig:
         "clipped to the turn rate; needs the environment's shield_slide), the square of how "
         "far the actor's turn command now is from it, on the cut moves whose UAV moved, so "
         "that the policy learns to steer round a zone rather than to slow at its edge. "
-        "speed+turn: both.",
+        "speed+turn: both. turn and speed+turn need shield_imitation > 0.",
         choices=("speed", "turn", "speed+turn"),
     )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
@@ -214,6 +214,12 @@ class MaddpgConfig:
                 "shield_imitation_ramp: scales shield_imitation by the zone curriculum; needs "
                 f"both > 0, got shield_imitation={self.shield_imitation}, "
                 f"zone_penalty_ramp={self.zone_penalty_ramp}"
+            )
+        if self.shield_imitation_of != "speed" and self.shield_imitation == 0:
+            raise ValueError(
+                f"shield_imitation_of: {self.shield_imitation_of!r} says what shield_imitation "
+                "teaches, and shield_imitation is 0 (nothing is taught); set its weight > 0 "
+                "or leave shield_imitation_of at 'speed'"
             )
         if self.shield_imitation > 0 and self.n_step > 1:
             raise ValueError(

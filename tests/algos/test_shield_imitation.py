@@ -204,3 +204,11 @@ def test_turn_imitation_is_refused_without_the_slide() -> None:
             learner("maddpg", 1.0, {"shield_imitation_of": of})
     with pytest.raises(ValueError, match=r"shield_imitation_of: .*one of"):
         CONFIGS["cmd-maddpg"](shield_imitation_of="heading")
+
+
+def test_a_turn_to_teach_without_a_teacher_is_refused() -> None:
+    # Naming what to teach with no weight to teach it is a mistake, not a no-op.
+    for of in ("turn", "speed+turn"):
+        with pytest.raises(ValueError, match=rf"shield_imitation_of: '{re.escape(of)}' .* is 0"):
+            CONFIGS["maddpg"](shield_imitation_of=of)
+    assert CONFIGS["maddpg"]().shield_imitation_of == "speed"  # the default stands alone
