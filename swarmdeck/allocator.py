@@ -12,8 +12,8 @@ import ctypes
 import ctypes.util
 import sys
 
+# mallopt's parameter numbers (malloc.h).
 M_TRIM_THRESHOLD = -1
-"""mallopt's parameter numbers (malloc.h)."""
 M_MMAP_THRESHOLD = -3
 
 MMAP_THRESHOLD = 32 * 2**20

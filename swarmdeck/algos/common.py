@@ -170,8 +170,8 @@ class ReplayBuffer:
     ``specs`` maps each field to the shape of one transition's value (e.g. obs: (N, D)). The
     ring is one float32 table, a row per transition with every field's values side by side,
     and ``data[name]`` is the view of its field's columns, shaped (capacity, *shape): a batch
-    is drawn with one gather of whole rows, not one per field (on the 3a2o replay of a million
-    CMD-MADDPG transitions, one gather took a third of the time of the ten, docs/benchmarks.md).
+    is drawn with one gather of whole rows, not one per field (from a full 3a2o replay of a
+    million CMD-MADDPG transitions, 1.35 ms a batch against 3.35 ms, docs/benchmarks.md).
     With ``flagged_share`` > 0 the ring also keeps the positions of the transitions ``add``
     was told are flagged (rare events, such as a UAV meeting a threat zone), and ``sample``
     draws that share of each batch from them, the rest uniformly from all. With
