@@ -71,6 +71,12 @@ def clip_grad_per_agent(module: nn.Module, max_norm: float) -> None:
         g.mul_(scale.reshape(-1, *([1] * (g.dim() - 1))))
 
 
+def adam(module: nn.Module, lr: float) -> torch.optim.Adam:
+    """Adam over ``module``'s parameters, stepping them all at once (``foreach``): the same
+    numbers as the loop over them that the CPU gets by default, in less time."""
+    return torch.optim.Adam(module.parameters(), lr, foreach=True)
+
+
 @torch.no_grad()
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     """target <- (1 - tau) target + tau source, for every parameter at once."""
@@ -304,7 +310,8 @@ class ReplayBuffer:
         while a checkpoint is written, and on the larger scenarios the replay alone is
         gigabytes (10a5o: 8.1 GB for MADDPG at the default capacity; a run was killed for
         memory that way). The rows past ``size`` are saved too, as zeros. ``data`` holds each
-        field's view of ``table``; the file stores the table once."""
+        field's view of ``table`` (for readers by field name, and loaders from before the
+        table); the file stores the table once."""
         state: dict[str, object] = {
             "cursor": self.cursor,
             "size": self.size,

@@ -19,6 +19,7 @@ from swarmdeck.algos.common import (
     BatchedMLP,
     NStepWindow,
     ReplayBuffer,
+    adam,
     clip_grad_per_agent,
     soft_update,
 )
@@ -67,18 +68,14 @@ class MADDPG:
         self.critic = BatchedMLP(self.n_critics, [critic_in, H, H, 1]).to(self.device)
         self.target_actor = copy.deepcopy(self.actor)
         self.target_critic = copy.deepcopy(self.critic)
-        # foreach: each step's arithmetic over all the tensors at once; the same numbers as
-        # the loop over them that the CPU gets by default, in less time.
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), config.actor_lr, foreach=True)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), config.critic_lr, foreach=True)
+        self.actor_opt = adam(self.actor, config.actor_lr)
+        self.critic_opt = adam(self.critic, config.critic_lr)
         # ``zone_critic``: each UAV's zone penalties get a critic of their own, same input.
         self.zone_q: BatchedMLP | None = None
         if config.zone_critic:
             self.zone_q = BatchedMLP(N, [critic_in, H, H, 1]).to(self.device)
             self.target_zone_q = copy.deepcopy(self.zone_q)
-            self.zone_q_opt = torch.optim.Adam(
-                self.zone_q.parameters(), config.critic_lr, foreach=True
-            )
+            self.zone_q_opt = adam(self.zone_q, config.critic_lr)
         specs = self.replay_specs(config, env_config)
         self.buffer = ReplayBuffer(
             config.buffer_size,
