@@ -148,12 +148,11 @@ def trainer_slice(algo: str, warmup: int, episodes: int, full_checkpoint: bool) 
         learner, env = built[0]
         start = next(m for m in clock.marks if m.episodes >= warmup)
         end = clock.marks[-1]
-        replay_bytes = sum(t.numel() * t.element_size() for t in learner.buffer.data.values())
+        replay_bytes = learner.buffer.nbytes
         full_rss = None
         if full_checkpoint:
             # As late in the budget: every replay row written, and a checkpoint that holds it.
-            for store in learner.buffer.data.values():
-                store.normal_()
+            learner.buffer.table.normal_()
             learner.buffer.size = learner.buffer.capacity
             path = Path(out) / "full.pt"
             trainer.save_checkpoint(path, learner, env, end.episodes, end.transitions, 0.0)

@@ -18,12 +18,12 @@ from swarmdeck.algos.augment import SymmetryAugment
 from swarmdeck.algos.common import (
     BatchedMLP,
     NStepWindow,
-    ReplayBuffer,
     adam,
     clip_grad_per_agent,
     soft_update,
 )
 from swarmdeck.algos.configs import MaddpgConfig
+from swarmdeck.algos.replay import SPILL_SHARE, ReplayBuffer
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import StepOutput
 from swarmdeck.env.dynamics import obs_dim, obs_layout, weighted_reward
@@ -83,6 +83,7 @@ class MADDPG:
             self.device,
             flagged_share=config.zone_replay_share,
             priority_exponent=config.priority_replay,
+            successor=self.successor(config),
         )
         self.window = NStepWindow(config.n_step, config.gamma) if config.n_step > 1 else None
         """Holds the last n - 1 steps until their n-step transitions are complete."""
@@ -142,14 +143,29 @@ class MADDPG:
         """Whether the replay keeps each transition's zone penalties apart from its reward."""
         return config.zone_penalty_ramp > 0 or config.zone_critic
 
+    @staticmethod
+    def successor(config: MaddpgConfig) -> tuple[str, str] | None:
+        """The replay keeps ``next_obs`` as the next transition's ``obs`` (each observation
+        once) where transitions are one step long; an n-step one ends n steps on."""
+        return ("obs", "next_obs") if config.n_step == 1 else None
+
     @classmethod
     def replay_bytes(cls, config: MaddpgConfig, env_config: EnvConfig) -> int:
-        """The replay's memory at ``config.buffer_size`` transitions, allocated up front."""
+        """The replay's memory at ``config.buffer_size`` transitions, allocated up front
+        (with the successor store's first room for spilled next observations)."""
         specs = cls.replay_specs(config, env_config)
-        per_transition = 4 * sum(math.prod(shape) for shape in specs.values())
+        successor = cls.successor(config)
+        unstored = successor[1] if successor is not None else None
+        per_transition = 4 * sum(
+            math.prod(shape) for name, shape in specs.items() if name != unstored
+        )
         flag_ring = 8 if config.zone_replay_share > 0 else 0  # int64 positions of flagged ones
         priority = 4 if config.priority_replay > 0 else 0
-        return config.buffer_size * (per_transition + flag_ring + priority)
+        total = config.buffer_size * (per_transition + flag_ring + priority)
+        if successor is not None:  # int64 spill numbers, and the spills' first room
+            spill = 4 * math.prod(specs[successor[1]]) + 8
+            total += config.buffer_size * 8 + config.buffer_size // SPILL_SHARE * spill
+        return total
 
     # ----------------------------------------------------------------------- acting
     def begin(self, n_envs: int) -> None:

@@ -1,5 +1,6 @@
 """MADDPG's update: the actors' path through the critics equals the textbook one."""
 
+import math
 from typing import Any
 
 import pytest
@@ -64,8 +65,12 @@ def test_replay_bytes_is_what_the_replay_allocates(algo: str) -> None:
     config = CONFIGS[algo](buffer_size=1000, hidden=16)
     env_config = scenario_config("7a5o")
     learner = LEARNERS[algo](config, env_config)
-    allocated = sum(t.nbytes for t in learner.buffer.data.values())
-    assert LEARNERS[algo].replay_bytes(config, env_config) == allocated
+    buffer = learner.buffer
+    assert LEARNERS[algo].replay_bytes(config, env_config) == buffer.nbytes
+    # Each observation is kept once: no column holds next_obs, the successor store does.
+    assert "next_obs" not in buffer.data
+    obs_bytes = 4 * 1000 * math.prod(buffer.specs["obs"])
+    assert buffer.table.nbytes + obs_bytes > buffer.nbytes > buffer.table.nbytes
 
 
 @pytest.mark.parametrize(

@@ -103,11 +103,10 @@ def test_the_critic_target_bootstraps_with_the_stored_discount() -> None:
 
     for discount, terminated in ((0.95, None), (0.0, 1.0)):
         first, n_step = _learner(1), _learner(3)  # the same initial weights and generator
-        for learner in (first, n_step):
-            for name, values in one.buffer.data.items():
-                learner.buffer.data[name].copy_(values)
-            learner.buffer.size = one.buffer.size
-        n_step.buffer.data["discount"].fill_(discount)
+        replayed = one.buffer.rows(torch.arange(one.buffer.size))
+        stored_discount = torch.full_like(replayed["terminated"], discount)
+        n_step.buffer.add({**replayed, "discount": stored_discount})
         if terminated is not None:
-            first.buffer.data["terminated"].fill_(terminated)
+            replayed["terminated"] = torch.full_like(replayed["terminated"], terminated)
+        first.buffer.add(replayed)
         assert critic_loss(n_step) == pytest.approx(critic_loss(first), rel=1e-6)

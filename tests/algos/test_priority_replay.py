@@ -10,8 +10,8 @@ import torch
 from torch import Tensor
 
 from swarmdeck.algos import CONFIGS
-from swarmdeck.algos.common import PRIORITY_EPS, ReplayBuffer
 from swarmdeck.algos.maddpg import MADDPG
+from swarmdeck.algos.replay import PRIORITY_EPS, ReplayBuffer
 from swarmdeck.env import scenario_config
 from swarmdeck.env.core import UAVSwarmEnv
 from swarmdeck.train import train

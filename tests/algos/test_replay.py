@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from swarmdeck.algos import CONFIGS, LEARNERS
-from swarmdeck.algos.common import ReplayBuffer
+from swarmdeck.algos.replay import ReplayBuffer
 from swarmdeck.env import make, scenario_config
 
 CPU = torch.device("cpu")
@@ -124,8 +124,9 @@ def test_replay_bytes_counts_the_flag_ring(algo: str) -> None:
     learner = LEARNERS[algo](config, env_config)
     buffer = learner.buffer
     assert buffer.flag_ids is not None
-    allocated = sum(t.nbytes for t in buffer.data.values()) + buffer.flag_ids.nbytes
-    assert LEARNERS[algo].replay_bytes(config, env_config) == allocated
+    assert LEARNERS[algo].replay_bytes(config, env_config) == buffer.nbytes
+    without = LEARNERS[algo](CONFIGS[algo](buffer_size=1000, hidden=16), env_config).buffer
+    assert buffer.nbytes - without.nbytes == buffer.flag_ids.nbytes == 8 * 1000
 
 
 SPECS = {"obs": (2, 3), "action": (2, 2), "done": ()}

@@ -41,7 +41,7 @@ def fill(agent: MADDPG, steps: int) -> None:
 
 def stored(agent: MADDPG) -> dict[str, torch.Tensor]:
     """Every transition in the agent's replay."""
-    return {name: rows[: agent.buffer.size] for name, rows in agent.buffer.data.items()}
+    return agent.buffer.rows(torch.arange(agent.buffer.size))
 
 
 def test_the_loss_counts_only_cut_moves_and_only_the_speed_above_the_flown() -> None:
