@@ -62,7 +62,8 @@ class SuccessorStore:
                 spilled = differs.nonzero().squeeze(1)
                 self._spill(self.pending_start + spilled, previous[spilled])
             else:  # no successor n rows on: keep them all
-                self._spill(self.pending_start + torch.arange(len(previous)), previous)
+                every = torch.arange(len(previous), device=previous.device)
+                self._spill(self.pending_start + every, previous)
         self.spill_of[index] = -1  # those rows' transitions are overwritten now
         self._drop_spills_older_than(added + n - self.capacity, n)
         self.pending = following.clone()
@@ -329,9 +330,10 @@ class ReplayBuffer:
         tensors, whole, not copies. A copy of the used rows would double the replay's memory
         while a checkpoint is written, and on the larger scenarios the replay alone is
         gigabytes (10a5o: 4.4 GB for MADDPG and 7.7 GB for CMD-MADDPG at the default
-        capacity; a run was killed for memory that way when they were 8.1 and 11.5 GB). The rows past ``size`` are saved too, as zeros. ``data`` holds each
-        field's view of ``table`` (for readers by field name, and loaders from before the
-        table); the file stores the table once."""
+        capacity; a run was killed for memory that way when they were 8.1 and 11.5 GB). The
+        rows past ``size`` are saved too, as zeros. ``data`` holds each field's view of
+        ``table`` (for readers by field name, and loaders from before the table); the file
+        stores the table once."""
         state: dict[str, object] = {
             "cursor": self.cursor,
             "size": self.size,
