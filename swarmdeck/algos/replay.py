@@ -167,8 +167,9 @@ class ReplayBuffer:
     is drawn with one gather of whole rows, not one per field (from a full 3a2o replay of a
     million CMD-MADDPG transitions, 1.35 ms a batch against 3.35 ms, docs/benchmarks.md).
     ``successor`` = (field, next field), e.g. ("obs", "next_obs"), gives the next field no
-    columns: a ``SuccessorStore`` keeps it, and the batches hold it as if it had them (for
-    one-step transitions of ``add``\\ s of one transition per env, in env order).
+    columns: a ``SuccessorStore`` keeps it, and the batches hold it as if it had them. That
+    is exact whatever is added; it saves the memory where each ``add`` is one step of
+    one-step transitions, one per env in env order, as the training loop's are.
     With ``flagged_share`` > 0 the ring also keeps the positions of the transitions ``add``
     was told are flagged (rare events, such as a UAV meeting a threat zone), and ``sample``
     draws that share of each batch from them, the rest uniformly from all. With
