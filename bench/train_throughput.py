@@ -148,7 +148,8 @@ def trainer_slice(algo: str, warmup: int, episodes: int, full_checkpoint: bool) 
         learner, env = built[0]
         start = next(m for m in clock.marks if m.episodes >= warmup)
         end = clock.marks[-1]
-        replay_bytes = learner.buffer.nbytes
+        buffer = learner.buffer  # a tree before the successor store (train_ab.py) has no nbytes
+        replay_bytes = buffer.nbytes if hasattr(buffer, "nbytes") else buffer.table.nbytes
         full_rss = None
         if full_checkpoint:
             # As late in the budget: every replay row written, and a checkpoint that holds it.
