@@ -23,7 +23,7 @@ from swarmdeck.algos.common import (
     soft_update,
 )
 from swarmdeck.algos.configs import MaddpgConfig
-from swarmdeck.algos.replay import SPILL_SHARE, ReplayBuffer
+from swarmdeck.algos.replay import ReplayBuffer, SuccessorStore
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import StepOutput
 from swarmdeck.env.dynamics import obs_dim, obs_layout, weighted_reward
@@ -162,9 +162,8 @@ class MADDPG:
         flag_ring = 8 if config.zone_replay_share > 0 else 0  # int64 positions of flagged ones
         priority = 4 if config.priority_replay > 0 else 0
         total = config.buffer_size * (per_transition + flag_ring + priority)
-        if successor is not None:  # int64 spill numbers, and the spills' first room
-            spill = 4 * math.prod(specs[successor[1]]) + 8
-            total += config.buffer_size * 8 + config.buffer_size // SPILL_SHARE * spill
+        if successor is not None:
+            total += SuccessorStore.allocated_bytes(config.buffer_size, specs[successor[1]])
         return total
 
     # ----------------------------------------------------------------------- acting

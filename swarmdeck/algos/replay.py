@@ -37,7 +37,7 @@ class SuccessorStore:
         self.width = math.prod(shape)
         self.stride: int | None = None
         """The size of the adds whose rows read the next value from the row ``stride`` on."""
-        rows = max(1, capacity // SPILL_SHARE)
+        rows = self.first_room(capacity)
         self.spill = torch.zeros((rows, self.width), device=device)
         self.spill_ids = torch.zeros(rows, dtype=torch.int64, device=device)
         """The insertion number of each slot's transition (transition k sits in row k %
@@ -49,6 +49,16 @@ class SuccessorStore:
         """(n, width) the newest add's next values, whose successors are not stored yet."""
         self.pending_start = 0
         """The insertion number of the newest add's first transition."""
+
+    @staticmethod
+    def first_room(capacity: int) -> int:
+        """How many spills the ring has room for at first."""
+        return max(1, capacity // SPILL_SHARE)
+
+    @classmethod
+    def allocated_bytes(cls, capacity: int, shape: tuple[int, ...]) -> int:
+        """What a new store allocates: the spill numbers and the spills' first room."""
+        return 8 * capacity + cls.first_room(capacity) * (4 * math.prod(shape) + 8)
 
     def add(self, added: int, index: Tensor, first: Tensor, following: Tensor) -> None:
         """Before ``index`` (n,) rows are written with transitions ``added`` .. ``added`` +
