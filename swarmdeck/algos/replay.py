@@ -15,6 +15,18 @@ transitions (those that ended an episode, mostly): episodes of 16 steps or more 
 never make it grow. ``MADDPG.replay_bytes`` counts that room."""
 
 
+def stale_prefix(ids: Tensor, first: int, live: int, overwritten: int, oldest_kept: int) -> int:
+    """How many of a ring's ``live`` entries, insertion numbers oldest first from slot
+    ``first`` (mod its size), name transitions older than ``oldest_kept``, which an add of
+    ``overwritten`` rows has just overwritten. They are a prefix, and at most one per
+    overwritten row, so dropping them is a count, not a search."""
+    window = min(live, overwritten)
+    if window <= 0 or oldest_kept <= 0:
+        return 0
+    slots = (first + torch.arange(window, device=ids.device)) % len(ids)
+    return int((ids[slots] < oldest_kept).sum())
+
+
 class SuccessorStore:
     """A field's next value kept without a column of its own, where it is the value the env's
     next transition starts from: ``next_obs`` of env e's transition at step t is ``obs`` of
@@ -32,7 +44,13 @@ class SuccessorStore:
     would overwrite a live spill. A read gives the value that was added, whatever the case.
     """
 
-    def __init__(self, capacity: int, shape: tuple[int, ...], device: torch.device) -> None:
+    def __init__(
+        self, source: str, name: str, capacity: int, shape: tuple[int, ...], device: torch.device
+    ) -> None:
+        self.source = source
+        """The field whose value the next transition starts from (``obs``)."""
+        self.name = name
+        """The field this store keeps (``next_obs``)."""
         self.capacity = capacity
         self.width = math.prod(shape)
         self.stride: int | None = None
@@ -70,16 +88,20 @@ class SuccessorStore:
                 self.stride = n
                 differs = (previous.view(torch.int32) != first.view(torch.int32)).any(1)
                 spilled = differs.nonzero().squeeze(1)
-                self._spill(self.pending_start + spilled, previous[spilled])
+                self.spill_values(self.pending_start + spilled, previous[spilled])
             else:  # no successor n rows on: keep them all
                 every = torch.arange(len(previous), device=previous.device)
-                self._spill(self.pending_start + every, previous)
+                self.spill_values(self.pending_start + every, previous)
         self.spill_of[index] = -1  # those rows' transitions are overwritten now
-        self._drop_spills_older_than(added + n - self.capacity, n)
+        live = self.spill_count - self.first_spill
+        oldest_kept = added + n - self.capacity
+        self.first_spill += stale_prefix(self.spill_ids, self.first_spill, live, n, oldest_kept)
         self.pending = following.clone()
         self.pending_start = added
 
-    def _spill(self, ids: Tensor, values: Tensor) -> None:
+    def spill_values(self, ids: Tensor, values: Tensor) -> None:
+        """Keep ``values`` (k, width) apart for transitions ``ids``, oldest first, newer than
+        those kept so far (also how a replay saved with a column for them loads)."""
         k = len(ids)
         if k == 0:
             return
@@ -105,14 +127,6 @@ class SuccessorStore:
         ids[new] = self.spill_ids[old]
         self.spill, self.spill_ids = spill, ids
 
-    def _drop_spills_older_than(self, oldest_kept: int, overwritten: int) -> None:
-        """The stale spills are a prefix, and at most one per overwritten row."""
-        window = min(self.spill_count - self.first_spill, overwritten)
-        if window > 0 and oldest_kept > 0:
-            numbers = self.first_spill + torch.arange(window, device=self.spill.device)
-            stale = self.spill_ids[numbers % len(self.spill)] < oldest_kept
-            self.first_spill += int(stale.sum())
-
     def read(self, table: Tensor, columns: slice, index: Tensor) -> Tensor:
         """(b, width) the next values of the transitions in rows ``index``: from the row
         ``stride`` on, from the spills, or from ``pending``."""
@@ -133,11 +147,6 @@ class SuccessorStore:
         """The memory its tensors hold."""
         held = (self.spill, self.spill_ids, self.spill_of, self.pending)
         return sum(t.nbytes for t in held if t is not None)
-
-    def keep_all(self, ids: Tensor, values: Tensor) -> None:
-        """Spill ``values`` (k, width) for transitions ``ids``, oldest first: how a replay
-        saved with a column for the next values loads."""
-        self._spill(ids, values)
 
     def state_dict(self) -> dict[str, object]:
         return {
@@ -212,20 +221,18 @@ class ReplayBuffer:
             width += size
         self.table = torch.zeros((capacity, width), device=device)
         self.data = {name: self._field(self.table, name) for name in self.columns}
-        self.successor = successor
         self.following: SuccessorStore | None = None
         if successor is not None:
             source, following = successor
             if specs[source] != specs[following]:
                 raise ValueError(f"successor: {source} and {following} differ in shape")
-            self.following = SuccessorStore(capacity, specs[following], device)
+            self.following = SuccessorStore(source, following, capacity, specs[following], device)
         self.cursor = 0
         self.size = 0
         self.flagged_share = flagged_share
         # The flagged transitions as insertion numbers (transition k sits in row k % capacity),
         # oldest first, in a ring of their own: entries first_flag .. flag_count - 1 are live.
-        # An entry goes stale when the main ring overwrites its row, oldest first, so the
-        # stale ones are always a prefix and dropping them is a count, not a search.
+        # An entry goes stale when the main ring overwrites its row (``stale_prefix``).
         self.added = 0
         self.flag_ids = (
             torch.zeros(capacity, dtype=torch.int64, device=device) if flagged_share > 0 else None
@@ -256,9 +263,10 @@ class ReplayBuffer:
         n = next(iter(batch.values())).shape[0]
         index = (self.cursor + torch.arange(n, device=self.device)) % self.capacity
         rows = [batch[name].reshape(n, -1).to(self.table.dtype) for name in self.columns]
-        if self.following is not None and self.successor is not None:
+        if self.following is not None:
             source, following = (
-                batch[name].reshape(n, -1).to(self.table.dtype) for name in self.successor
+                batch[name].reshape(n, -1).to(self.table.dtype)
+                for name in (self.following.source, self.following.name)
             )
             self.following.add(self.added, index, source, following)
         self.table[index] = torch.cat(rows, 1)
@@ -279,10 +287,9 @@ class ReplayBuffer:
             self.flag_count += len(ids)
         # Rows older than the newest ``capacity`` transitions were just overwritten.
         oldest_kept = self.added + n - self.capacity
-        window = min(self.flagged, n)
-        if window > 0 and oldest_kept > 0:
-            slots = (self.first_flag + torch.arange(window, device=self.device)) % self.capacity
-            self.first_flag += int((self.flag_ids[slots] < oldest_kept).sum())
+        self.first_flag += stale_prefix(
+            self.flag_ids, self.first_flag, self.flagged, n, oldest_kept
+        )
 
     def sample(self, batch_size: int, generator: torch.Generator) -> dict[str, Tensor]:
         """``batch_size`` transitions drawn with replacement: uniformly, or, while there are
@@ -303,10 +310,9 @@ class ReplayBuffer:
         order of ``specs``."""
         rows = self.table[index]
         fields = {name: self._field(rows, name).contiguous() for name in self.columns}
-        if self.following is not None and self.successor is not None:
-            source, following = self.successor
-            values = self.following.read(self.table, self.columns[source][0], index)
-            fields[following] = values.view(len(index), *self.specs[following])
+        if (store := self.following) is not None:
+            values = store.read(self.table, self.columns[store.source][0], index)
+            fields[store.name] = values.view(len(index), *self.specs[store.name])
         return {name: fields[name] for name in self.specs}
 
     def _field(self, rows: Tensor, name: str) -> Tensor:
@@ -354,7 +360,7 @@ class ReplayBuffer:
             "data": dict(self.data),
         }
         if self.following is not None:
-            fields = list(self.successor or ())
+            fields = [self.following.source, self.following.name]
             state["successor"] = {"fields": fields, **self.following.state_dict()}
         if self.flag_ids is not None:
             state["flags"] = {
@@ -423,14 +429,14 @@ class ReplayBuffer:
 
     def _load_successor(self, state: dict[str, object], data: dict[str, Tensor]) -> None:
         saved = state.get("successor")
-        if self.following is None or self.successor is None:
+        if self.following is None:
             return
-        following = self.successor[1]
+        following = self.following.name
         if isinstance(saved, dict):
             self.following.load_state_dict(saved)
         elif following in data:  # saved with a column: spill every stored transition's
             ids = torch.arange(self.added - self.size, self.added, device=self.device)
             values = data[following][ids % self.capacity].reshape(self.size, -1)
-            self.following.keep_all(ids, values.to(self.table.dtype))
+            self.following.spill_values(ids, values.to(self.table.dtype))
         else:
             raise ValueError(f"the checkpoint's replay has no {following}")
