@@ -23,6 +23,10 @@ Four measurements, all on the CPU under ``torch.set_num_threads(1)`` (``--thread
    and after filling the replay to capacity (as the budget's 2M transitions do) and writing a
    checkpoint with it, as the trainer does every ``checkpoint_every`` episodes.
 
+``--variant FIELD=VALUE`` (repeatable: one variant of them all) also times 1, 3 and 4 for
+both trainers with those config fields, in the same run, each row beside its default one
+(e.g. ``--variant update_dtype=bfloat16``).
+
 The share of the CPUs other processes took while each figure was timed is measured from
 /proc/stat and printed; the machine has 2 cores, and the figures in docs/benchmarks.md were
 taken while another job kept one of them busy.
@@ -51,6 +55,8 @@ from machine import cpu_times, log, machine, others_share
 from swarmdeck import train as trainer
 from swarmdeck.algos import CONFIGS
 from swarmdeck.algos.maddpg import MADDPG
+from swarmdeck.config import field_types, parse_assignment
+from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import UAVSwarmEnv
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -118,8 +124,22 @@ class Clock:
         pass
 
 
-def trainer_slice(algo: str, warmup: int, episodes: int, full_checkpoint: bool) -> dict[str, Any]:
-    """Train ``warmup + episodes`` episodes with the default config; time the last ``episodes``.
+def variant_fields(algo: str, pairs: list[str]) -> dict[str, Any]:
+    """``--variant`` pairs as typed config (or environment) fields of ``algo``."""
+    types = {**field_types(EnvConfig), **field_types(CONFIGS[algo])}
+    return dict(parse_assignment(pair, types) for pair in pairs)
+
+
+def label(algo: str, pairs: list[str]) -> str:
+    """A trainer row's name: the algorithm, and the variant's fields if any."""
+    return " ".join([algo, *pairs])
+
+
+def trainer_slice(
+    algo: str, warmup: int, episodes: int, full_checkpoint: bool, variant: list[str]
+) -> dict[str, Any]:
+    """Train ``warmup + episodes`` episodes with the default config (and the ``variant``
+    fields); time the last ``episodes``.
 
     Runs in a child process of its own, so that its peak RSS is the trainer's alone."""
     clock = Clock(warmup)
@@ -139,7 +159,7 @@ def trainer_slice(algo: str, warmup: int, episodes: int, full_checkpoint: bool) 
         spec = trainer.TrainSpec(
             algo=algo,
             scenario=SCENARIO,
-            overrides={"episodes": warmup + episodes},
+            overrides={"episodes": warmup + episodes, **variant_fields(algo, variant)},
             out=Path(out),
         )
         trainer.train(spec, clock)
@@ -203,9 +223,16 @@ def run_child(argv: list[str], python: Path, env: dict[str, str] | None = None) 
 
 
 # ------------------------------------------------------------------ 3: update time vs N
-def update_time(algo: str, n_uavs: int, seconds: float) -> tuple[list[float], float | None]:
+def update_time(
+    algo: str, n_uavs: int, seconds: float, variant: list[str]
+) -> tuple[list[float], float | None]:
     """Seconds per ``update()`` of each of ``REPEATS`` timed runs, and others' CPU share."""
-    overrides = {"n_uavs": n_uavs, "n_targets": n_uavs, "buffer_size": SCALING_BUFFER}
+    overrides = {
+        "n_uavs": n_uavs,
+        "n_targets": n_uavs,
+        "buffer_size": SCALING_BUFFER,
+        **variant_fields(algo, variant),
+    }
     learner, env = trainer.build(
         trainer.TrainSpec(algo=algo, scenario=SCENARIO, overrides=overrides)
     )
@@ -365,6 +392,30 @@ def report(
             f"extrapolated (goal ≤ {GOAL_BUDGET_S / 60:.0f} min: {verdict(s <= GOAL_BUDGET_S)})"
         )
         figures["cmd_maddpg_budget_s_extrapolated"] = s
+    for name, r in ours.items():  # the --variant rows, each against its default row
+        algo = name.split()[0]
+        if name == algo or algo not in ours:
+            continue
+        s = r["budget_s_extrapolated"]
+        speedup = ours[algo]["s_per_episode"] / r["s_per_episode"]
+        lines.append(
+            f"- swarmdeck {name}, same budget: {s:,.0f} s = {s / 60:.1f} min, extrapolated "
+            f"(goal ≤ {GOAL_BUDGET_S / 60:.0f} min: {verdict(s <= GOAL_BUDGET_S)}); "
+            f"{speedup:.2f}× the default row's episodes/s"
+        )
+        figures[f"{name} budget_s_extrapolated"] = s
+        if name in scaling and algo in scaling:
+            ratios = [
+                statistics.median(scaling[algo][n][0]) / statistics.median(scaling[name][n][0])
+                for n in UAV_COUNTS
+            ]
+            lines.append(
+                f"- one update, {algo} ÷ {name}, at N = "
+                + " / ".join(str(n) for n in UAV_COUNTS)
+                + ": "
+                + " / ".join(f"{x:.2f}×" for x in ratios)
+            )
+            figures[f"{name} update_speedup"] = dict(zip(UAV_COUNTS, ratios, strict=True))
     if peer is not None:
         for algo, r in ours.items():
             ratio = r["transitions_per_s"] / peer["transitions_per_s"]
@@ -422,6 +473,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--warmup-episodes", type=int, default=None, help="default 256")
     parser.add_argument("--episodes", type=int, default=None, help="timed; default 1024")
     parser.add_argument("--seconds", type=float, default=None, help="one update-time run")
+    parser.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="also time both trainers with these config fields, in the same run",
+    )
     parser.add_argument("--child", metavar="ALGO", help=argparse.SUPPRESS)
     parser.add_argument("--no-full-checkpoint", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -434,7 +492,11 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.child:
         result = trainer_slice(
-            args.child, args.warmup_episodes, args.episodes, not args.no_full_checkpoint
+            args.child,
+            args.warmup_episodes,
+            args.episodes,
+            not args.no_full_checkpoint,
+            args.variant,
         )
         print(json.dumps(result), flush=True)
         return 0
@@ -445,15 +507,21 @@ def main(argv: list[str] | None = None) -> int:
         f"--warmup-episodes={args.warmup_episodes}",
         f"--episodes={args.episodes}",
     ]
-    ours: dict[str, dict[str, Any]] = {}
     for algo in ALGOS:
-        log(f"swarmdeck {algo}: {args.warmup_episodes} + {args.episodes} episodes in a child")
+        variant_fields(algo, args.variant)  # a bad field fails here, before anything runs
+    variants = [[], args.variant] if args.variant else [[]]
+    trainers = [(algo, variant) for algo in ALGOS for variant in variants]
+    ours: dict[str, dict[str, Any]] = {}
+    for algo, variant in trainers:
+        name = label(algo, variant)
+        log(f"swarmdeck {name}: {args.warmup_episodes} + {args.episodes} episodes in a child")
         extra = ["--no-full-checkpoint"] if args.quick else []
-        ours[algo] = run_child(
+        extra += [f"--variant={pair}" for pair in variant]
+        ours[name] = run_child(
             [str(Path(__file__).resolve()), f"--child={algo}", *common, *extra],
             Path(sys.executable),
         )
-        log(f"  {ours[algo]['transitions_per_s']:,.0f} transitions/s")
+        log(f"  {ours[name]['transitions_per_s']:,.0f} transitions/s")
 
     peer: dict[str, Any] | None = None
     peer_error: str | None = None
@@ -473,11 +541,12 @@ def main(argv: list[str] | None = None) -> int:
             peer_error = str(err)
 
     scaling: dict[str, dict[int, tuple[list[float], float | None]]] = {}
-    for algo in ALGOS:
-        scaling[algo] = {}
+    for algo, variant in trainers:
+        name = label(algo, variant)
+        scaling[name] = {}
         for n in UAV_COUNTS:
-            scaling[algo][n] = update_time(algo, n, seconds)
-            log(f"  {algo} N={n}: {statistics.median(scaling[algo][n][0]) * 1e3:.2f} ms/update")
+            scaling[name][n] = update_time(algo, n, seconds, variant)
+            log(f"  {name} N={n}: {statistics.median(scaling[name][n][0]) * 1e3:.2f} ms/update")
     info["load_average_end"] = list(os.getloadavg())
 
     out, figures = report(info, ours, peer, peer_error, scaling, args)

@@ -49,7 +49,7 @@ class MemoryActor(nn.Module):
         self.write_gate = BatchedLinear(A, hidden + memory, memory, S)
         self.content = BatchedLinear(A, hidden + memory, memory, S)
         self.policy = BatchedLinear(A, hidden + 2 * memory, hidden, S)
-        self.head = BatchedLinear(A, hidden, 2, S)
+        self.head = BatchedLinear(A, hidden, 2, S, full_precision=True)
 
     def forward(self, obs: Tensor, memory: Tensor) -> tuple[Tensor, Tensor]:
         """All agents at once, each with the memory it saw: (A, b, D), (A, b, H) ->

@@ -5,6 +5,7 @@ forward pass for all agents is one batched matmul (``torch.baddbmm``), not a Pyt
 small modules. Shapes: A = agents, b = batch.
 """
 
+import contextlib
 import math
 from itertools import pairwise
 
@@ -12,12 +13,28 @@ import torch
 from torch import Tensor, nn
 
 
+def without_autocast(x: Tensor) -> contextlib.AbstractContextManager[None]:
+    """Inside an autocast to a lower precision (``update_dtype``), a context that leaves it,
+    for what must keep float32's resolution; elsewhere a context that does nothing."""
+    if torch.is_autocast_enabled(x.device.type):
+        return torch.autocast(x.device.type, enabled=False)
+    return contextlib.nullcontext()
+
+
 class BatchedLinear(nn.Module):
     """``A`` independent linear layers: (A, b, in) -> (A, b, out). ``shared``: one layer that
-    every agent uses (parameter sharing), stored once and broadcast over the agent axis."""
+    every agent uses (parameter sharing), stored once and broadcast over the agent axis.
+    ``full_precision``: an output layer, computed in float32 even inside an autocast to
+    bfloat16 (``update_dtype``): the losses compare its values (Q, pre-tanh actions) at
+    float32's resolution, and it is the smallest product of its network."""
 
     def __init__(
-        self, n_agents: int, in_features: int, out_features: int, shared: bool = False
+        self,
+        n_agents: int,
+        in_features: int,
+        out_features: int,
+        shared: bool = False,
+        full_precision: bool = False,
     ) -> None:
         super().__init__()
         stacked = 1 if shared else n_agents
@@ -26,25 +43,37 @@ class BatchedLinear(nn.Module):
         self.bias = nn.Parameter(torch.empty(stacked, 1, out_features))
         nn.init.uniform_(self.weight, -bound, bound)
         nn.init.uniform_(self.bias, -bound, bound)
+        self.full_precision = full_precision
 
-    def forward(self, x: Tensor) -> Tensor:
+    def forward(self, x: Tensor, first: bool = False, detached: bool = False) -> Tensor:
+        """(A, b, in) -> (A, b, out). ``first``: the first A layers of a larger stack (e.g.
+        each agent's first twin critic); ``detached``: no gradient reaches the weights."""
         A = x.shape[0]  # expanding to the stack's own size is a no-op view
-        return torch.baddbmm(self.bias.expand(A, -1, -1), x, self.weight.expand(A, -1, -1))
+        weight, bias = (self.weight[:A], self.bias[:A]) if first else (self.weight, self.bias)
+        if detached:
+            weight, bias = weight.detach(), bias.detach()
+        weight, bias = weight.expand(A, -1, -1), bias.expand(A, -1, -1)
+        if self.full_precision:
+            with without_autocast(x):
+                return torch.baddbmm(bias, x.float(), weight)
+        return torch.baddbmm(bias, x, weight)
 
     def agent(self, i: int, x: Tensor) -> Tensor:
-        """Agent ``i``'s layer alone: (b, in) -> (b, out)."""
+        """Agent ``i``'s layer alone: (b, in) -> (b, out) (for acting, never autocast)."""
         k = i if self.weight.shape[0] > 1 else 0  # a shared layer is every agent's
         return torch.addmm(self.bias[k], x, self.weight[k])
 
 
 class BatchedMLP(nn.Module):
     """``A`` independent MLPs with ReLU hidden layers: (A, b, in) -> (A, b, out); ``shared``:
-    one MLP for every agent."""
+    one MLP for every agent. The last layer is ``full_precision``."""
 
     def __init__(self, n_agents: int, sizes: list[int], shared: bool = False) -> None:
         super().__init__()
+        pairs = list(pairwise(sizes))
         self.layers = nn.ModuleList(
-            BatchedLinear(n_agents, a, b, shared) for a, b in pairwise(sizes)
+            BatchedLinear(n_agents, a, b, shared, full_precision=k == len(pairs) - 1)
+            for k, (a, b) in enumerate(pairs)
         )
 
     def linears(self) -> list[BatchedLinear]:

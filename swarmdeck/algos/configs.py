@@ -199,6 +199,17 @@ class MaddpgConfig:
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
     )
+    update_dtype: str = spec(
+        "float32",
+        "Precision of the gradient updates' matrix products. bfloat16: autocast to bfloat16 "
+        "(8 bits of mantissa) for the hidden layers of every network in the update, while the "
+        "weights, the optimiser state, the gradients, the losses and the output layers (Q "
+        "values, pre-tanh actions) stay float32; acting, storing and evaluation are float32 "
+        "either way. Faster on CPUs with bfloat16 instructions (AVX512-BF16, AMX) and on "
+        "GPUs (docs/benchmarks.md); changes the numbers, so a run is reproducible only "
+        "against runs with the same value.",
+        choices=("float32", "bfloat16"),
+    )
 
     def __post_init__(self) -> None:
         validate_fields(self)

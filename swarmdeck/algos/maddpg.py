@@ -7,6 +7,7 @@ CMD-MADDPG (cmd_maddpg.py) extends this class in three marked places: the actor,
 extra input, and what the replay stores.
 """
 
+import contextlib
 import copy
 import math
 from typing import Any
@@ -256,7 +257,7 @@ class MADDPG:
         obs_joint = batch["obs"].reshape(b, -1)
         next_joint = batch["next_obs"].reshape(b, -1)
 
-        with torch.no_grad():
+        with torch.no_grad(), self.lowered():
             next_actions = torch.tanh(self.actor_logits(self.target_actor, batch, nxt=True))
             if c.target_noise > 0:  # target policy smoothing
                 noise = torch.randn(
@@ -281,7 +282,8 @@ class MADDPG:
         extra = self.critic_extra(batch, nxt=False)
         taken = batch["action"].reshape(b, -1)
         stored_in = self._critic_input(obs_joint, taken, extra)
-        q = self.critic(stored_in.expand(K, -1, -1))[..., 0]  # (K, b)
+        with self.lowered():
+            q = self.critic(stored_in.expand(K, -1, -1))[..., 0]  # (K, b)
         # (K, b) as (critics per agent, N, b): each agent's critics against its one target.
         td = q.view(-1, N, b) - y
         if weight is None:
@@ -313,6 +315,14 @@ class MADDPG:
             "q_mean": q.detach()[:N].mean().item(),
         }
 
+    def lowered(self) -> contextlib.AbstractContextManager[None]:
+        """The context of the update's forward passes: an autocast to ``update_dtype`` where
+        that is bfloat16 (the output layers leave it, ``BatchedLinear.full_precision``), or
+        nothing. The backward passes run outside it, in the dtypes the forward chose."""
+        if self.config.update_dtype == "float32":
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=getattr(torch, self.config.update_dtype))
+
     def _zone_critic_step(
         self, batch: dict[str, Tensor], next_in: Tensor, stored_in: Tensor, weight: Tensor | None
     ) -> Tensor | None:
@@ -321,11 +331,12 @@ class MADDPG:
         if self.zone_q is None:
             return None
         c, N = self.config, self.n_agents
-        with torch.no_grad():
+        with torch.no_grad(), self.lowered():
             next_q = self.target_zone_q(next_in.expand(N, -1, -1))[..., 0]
             alive = 1.0 - batch["terminated"]
             y = batch["zone_reward"].T + batch.get("discount", c.gamma) * alive * next_q
-        td: Tensor = self.zone_q(stored_in.expand(N, -1, -1))[..., 0] - y
+        with self.lowered():
+            td: Tensor = self.zone_q(stored_in.expand(N, -1, -1))[..., 0] - y
         squared = td.square() if weight is None else weight * td.square()
         loss: Tensor = squared.mean(-1).sum()
         self.zone_q_opt.zero_grad(set_to_none=True)
@@ -337,13 +348,14 @@ class MADDPG:
     def _actor_step(self, batch: dict[str, Tensor], stored_in: Tensor) -> float:
         """One gradient step of every actor; returns the mean of the agents' losses."""
         c = self.config
-        # Each agent's critic sees its own fresh action and the others' stored actions.
-        logits = self.actor_logits(self.actor, batch, nxt=False)  # (N, b, 2)
-        fresh = torch.tanh(logits)
-        actor_q = self.q_with_own_action(stored_in, fresh, batch["action"])
-        if self.zone_q is not None:  # the zones' value, at the curriculum's current share
-            zone_q = self.q_with_own_action(stored_in, fresh, batch["action"], self.zone_q)
-            actor_q = actor_q + self.zone_penalty_scale * zone_q
+        with self.lowered():
+            # Each agent's critic sees its own fresh action and the others' stored actions.
+            logits = self.actor_logits(self.actor, batch, nxt=False)  # (N, b, 2)
+            fresh = torch.tanh(logits)
+            actor_q = self.q_with_own_action(stored_in, fresh, batch["action"])
+            if self.zone_q is not None:  # the zones' value, at the curriculum's current share
+                zone_q = self.q_with_own_action(stored_in, fresh, batch["action"], self.zone_q)
+                actor_q = actor_q + self.zone_penalty_scale * zone_q
         per_agent = -actor_q.mean(1) + c.action_reg * logits.square().mean((1, 2))  # (N,)
         if c.shield_imitation > 0:
             weight = c.shield_imitation
@@ -416,16 +428,16 @@ class MADDPG:
         input is built. Gradients reach ``fresh`` only; the critics' weights get none, as the
         actors' step must not move them. With twin critics, agent i's first critic (row i).
         """
-        first, *rest = (self.critic if critic is None else critic).linears()
+        entry, *rest = (self.critic if critic is None else critic).linears()
         N = self.n_agents
         agents = torch.arange(N, device=self.device)
         with torch.no_grad():
-            pre = torch.baddbmm(first.bias[:N], stored_in.expand(N, -1, -1), first.weight[:N])
+            pre = entry(stored_in.expand(N, -1, -1), first=True)
             rows = N * self.obs_dim + 2 * agents[:, None] + torch.arange(2, device=self.device)
-            own_rows = first.weight[agents[:, None], rows]  # (N, 2, H): agent i's action rows
+            own_rows = entry.weight[agents[:, None], rows]  # (N, 2, H): agent i's action rows
         x = pre + torch.bmm(fresh - stored.transpose(0, 1), own_rows)
         for layer in rest:
-            x = torch.baddbmm(layer.bias[:N].detach(), torch.relu(x), layer.weight[:N].detach())
+            x = layer(torch.relu(x), first=True, detached=True)
         q: Tensor = x[..., 0]
         return q
 
