@@ -26,6 +26,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     overrides = _overrides(args.set, args.algo)
     if args.episodes is not None:
         overrides["episodes"] = args.episodes
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ValueError(f"threads: expected integer >= 1, got {args.threads}")
+        import torch
+
+        torch.set_num_threads(args.threads)
     spec = TrainSpec(
         algo=args.algo,
         scenario=args.scenario,
@@ -134,6 +140,12 @@ def main(argv: list[str] | None = None) -> int:
         help="override any algorithm or environment field",
     )
     train.add_argument("--resume", action="store_true", help="continue from --out's checkpoint")
+    train.add_argument(
+        "--threads",
+        type=int,
+        help="torch threads (default: torch's, one per core); 1 where other jobs share the "
+        "cores, whose threads would otherwise wait on each other",
+    )
     train.add_argument("--quiet", action="store_true")
     train.set_defaults(func=cmd_train)
     ev = sub.add_parser("eval", help="evaluate a checkpoint or the classical planner")

@@ -1,7 +1,7 @@
 """Training runs side by side on one machine, as many at once as its cores and memory hold.
 
 A run's replay is allocated up front and is most of its memory (a 10a5o CMD-MADDPG run's is
-7.7 GB), so the scheduler starts a run beside the running ones only while their needs fit
+7.4 GB), so the scheduler starts a run beside the running ones only while their needs fit
 what the machine has available: two 10a5o runs side by side were killed for memory once.
 """
 

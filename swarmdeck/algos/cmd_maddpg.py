@@ -211,6 +211,15 @@ class CMDMADDPG(MADDPG):
             "next_delta": (E,),
         }
 
+    @classmethod
+    def successors(cls, config: MaddpgConfig) -> tuple[tuple[str, str], ...]:
+        """``next_delta`` is the next transition's ``delta`` too (the same estimate, from the
+        same filter state), except where the episode ended. ``next_memory`` is not the next
+        transition's ``memory``: the UAVs after the first in the turn read, at t + 1, what
+        the actors wrote after the update that followed step t (``transition``)."""
+        extra = (("delta", "next_delta"),) if config.n_step == 1 else ()
+        return super().successors(config) + extra
+
     # ----------------------------------------------------------------------- acting
     def begin(self, n_envs: int) -> None:
         self.memory = torch.zeros(n_envs, self.memory_size, device=self.device)

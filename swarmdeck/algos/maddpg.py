@@ -84,7 +84,7 @@ class MADDPG:
             self.device,
             flagged_share=config.zone_replay_share,
             priority_exponent=config.priority_replay,
-            successor=self.successor(config),
+            successors=self.successors(config),
         )
         self.window = NStepWindow(config.n_step, config.gamma) if config.n_step > 1 else None
         """Holds the last n - 1 steps until their n-step transitions are complete."""
@@ -144,27 +144,29 @@ class MADDPG:
         """Whether the replay keeps each transition's zone penalties apart from its reward."""
         return config.zone_penalty_ramp > 0 or config.zone_critic
 
-    @staticmethod
-    def successor(config: MaddpgConfig) -> tuple[str, str] | None:
-        """The replay keeps ``next_obs`` as the next transition's ``obs`` (each observation
-        once) where transitions are one step long; an n-step one ends n steps on."""
-        return ("obs", "next_obs") if config.n_step == 1 else None
+    @classmethod
+    def successors(cls, config: MaddpgConfig) -> tuple[tuple[str, str], ...]:
+        """The (field, next field) pairs whose next field the replay reads from the next
+        transition's field (``SuccessorStore``): ``next_obs`` is the next transition's ``obs``,
+        so each observation is kept once, where transitions are one step long (an n-step one
+        ends n steps on)."""
+        return (("obs", "next_obs"),) if config.n_step == 1 else ()
 
     @classmethod
     def replay_bytes(cls, config: MaddpgConfig, env_config: EnvConfig) -> int:
         """The replay's memory at ``config.buffer_size`` transitions, allocated up front
-        (with the successor store's first room for spilled next observations)."""
+        (with the successor stores' first room for spilled next values)."""
         specs = cls.replay_specs(config, env_config)
-        successor = cls.successor(config)
-        unstored = successor[1] if successor is not None else None
+        successors = cls.successors(config)
+        unstored = {following for _, following in successors}
         per_transition = 4 * sum(
-            math.prod(shape) for name, shape in specs.items() if name != unstored
+            math.prod(shape) for name, shape in specs.items() if name not in unstored
         )
         flag_ring = 8 if config.zone_replay_share > 0 else 0  # int64 positions of flagged ones
         priority = 4 if config.priority_replay > 0 else 0
         total = config.buffer_size * (per_transition + flag_ring + priority)
-        if successor is not None:
-            total += SuccessorStore.allocated_bytes(config.buffer_size, specs[successor[1]])
+        for _, following in successors:
+            total += SuccessorStore.allocated_bytes(config.buffer_size, specs[following])
         return total
 
     # ----------------------------------------------------------------------- acting

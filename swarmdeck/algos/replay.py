@@ -2,6 +2,7 @@
 sampling, and each observation stored once (``SuccessorStore``)."""
 
 import math
+from collections.abc import Sequence
 
 import torch
 from torch import Tensor
@@ -185,10 +186,10 @@ class ReplayBuffer:
     and ``data[name]`` is the view of its field's columns, shaped (capacity, *shape): a batch
     is drawn with one gather of whole rows, not one per field (from a full 3a2o replay of a
     million CMD-MADDPG transitions, 1.35 ms a batch against 3.35 ms, docs/benchmarks.md).
-    ``successor`` = (field, next field), e.g. ("obs", "next_obs"), gives the next field no
-    columns: a ``SuccessorStore`` keeps it, and the batches hold it as if it had them. That
-    is exact whatever is added; it saves the memory where each ``add`` is one step of
-    one-step transitions, one per env in env order, as the training loop's are.
+    Each pair of ``successors``, (field, next field) such as ("obs", "next_obs"), gives the
+    next field no columns: a ``SuccessorStore`` keeps it, and the batches hold it as if it had
+    them. That is exact whatever is added; it saves the memory where each ``add`` is one step
+    of one-step transitions, one per env in env order, as the training loop's are.
     With ``flagged_share`` > 0 the ring also keeps the positions of the transitions ``add``
     was told are flagged (rare events, such as a UAV meeting a threat zone), and ``sample``
     draws that share of each batch from them, the rest uniformly from all. With
@@ -205,28 +206,31 @@ class ReplayBuffer:
         device: torch.device,
         flagged_share: float = 0.0,
         priority_exponent: float = 0.0,
-        successor: tuple[str, str] | None = None,
+        successors: Sequence[tuple[str, str]] = (),
     ) -> None:
         self.capacity = capacity
         self.device = device
         self.specs = dict(specs)
         self.columns: dict[str, tuple[slice, tuple[int, ...]]] = {}
         """Each field's columns of the table and the shape of one transition's value."""
+        kept_apart = {following for _, following in successors}
         width = 0
         for name, shape in specs.items():
-            if successor is not None and name == successor[1]:
+            if name in kept_apart:
                 continue
             size = math.prod(shape)
             self.columns[name] = (slice(width, width + size), shape)
             width += size
         self.table = torch.zeros((capacity, width), device=device)
         self.data = {name: self._field(self.table, name) for name in self.columns}
-        self.following: SuccessorStore | None = None
-        if successor is not None:
-            source, following = successor
+        self.stores: list[SuccessorStore] = []
+        """A ``SuccessorStore`` per pair of ``successors``."""
+        for source, following in successors:
             if specs[source] != specs[following]:
-                raise ValueError(f"successor: {source} and {following} differ in shape")
-            self.following = SuccessorStore(source, following, capacity, specs[following], device)
+                raise ValueError(f"successors: {source} and {following} differ in shape")
+            self.stores.append(
+                SuccessorStore(source, following, capacity, specs[following], device)
+            )
         self.cursor = 0
         self.size = 0
         self.flagged_share = flagged_share
@@ -247,10 +251,10 @@ class ReplayBuffer:
     @property
     def nbytes(self) -> int:
         """The memory the ring holds: the table, the flags' and priorities' rings, and the
-        successor store."""
+        successor stores."""
         held = (self.table, self.flag_ids, self.priorities)
-        following = self.following.nbytes if self.following is not None else 0
-        return sum(t.nbytes for t in held if t is not None) + following
+        stores = sum(store.nbytes for store in self.stores)
+        return sum(t.nbytes for t in held if t is not None) + stores
 
     @property
     def flagged(self) -> int:
@@ -263,12 +267,12 @@ class ReplayBuffer:
         n = next(iter(batch.values())).shape[0]
         index = (self.cursor + torch.arange(n, device=self.device)) % self.capacity
         rows = [batch[name].reshape(n, -1).to(self.table.dtype) for name in self.columns]
-        if self.following is not None:
+        for store in self.stores:
             source, following = (
                 batch[name].reshape(n, -1).to(self.table.dtype)
-                for name in (self.following.source, self.following.name)
+                for name in (store.source, store.name)
             )
-            self.following.add(self.added, index, source, following)
+            store.add(self.added, index, source, following)
         self.table[index] = torch.cat(rows, 1)
         if self.priorities is not None:
             self.priorities[index] = self.max_priority
@@ -310,7 +314,7 @@ class ReplayBuffer:
         order of ``specs``."""
         rows = self.table[index]
         fields = {name: self._field(rows, name).contiguous() for name in self.columns}
-        if (store := self.following) is not None:
+        for store in self.stores:
             values = store.read(self.table, self.columns[store.source][0], index)
             fields[store.name] = values.view(len(index), *self.specs[store.name])
         return {name: fields[name] for name in self.specs}
@@ -346,7 +350,7 @@ class ReplayBuffer:
         """The stored transitions, for checkpoints that resume exactly: the ring's own
         tensors, whole, not copies. A copy of the used rows would double the replay's memory
         while a checkpoint is written, and on the larger scenarios the replay alone is
-        gigabytes (10a5o: 4.4 GB for MADDPG and 7.7 GB for CMD-MADDPG at the default
+        gigabytes (10a5o: 4.4 GB for MADDPG and 7.4 GB for CMD-MADDPG at the default
         capacity; a run was killed for memory that way when they were 8.1 and 11.5 GB). The
         rows past ``size`` are saved too, as zeros. ``data`` holds each field's view of
         ``table`` (for readers by field name, and loaders from before the table); the file
@@ -359,9 +363,11 @@ class ReplayBuffer:
             "fields": list(self.columns),
             "data": dict(self.data),
         }
-        if self.following is not None:
-            fields = [self.following.source, self.following.name]
-            state["successor"] = {"fields": fields, **self.following.state_dict()}
+        if self.stores:
+            state["successors"] = [
+                {"fields": [store.source, store.name], **store.state_dict()}
+                for store in self.stores
+            ]
         if self.flag_ids is not None:
             state["flags"] = {
                 "added": self.added,
@@ -374,15 +380,16 @@ class ReplayBuffer:
         return state
 
     def load_state_dict(self, state: dict[str, object]) -> None:
-        """Restore what ``state_dict`` saved, or what it saved before the next field had a
+        """Restore what ``state_dict`` saved, or what it saved before a next field had a
         ``SuccessorStore`` (a column of its own) or before the ring was one table (a tensor
         per field)."""
-        saved = state.get("successor")
-        if self.following is None and isinstance(saved, dict):
-            raise ValueError(
-                f"the checkpoint's replay keeps {saved['fields'][1]} without a column of its "
-                "own; this replay needs one (n_step > 1?)"
-            )
+        saved = self._saved_stores(state)
+        for name in saved:
+            if name in self.columns:
+                raise ValueError(
+                    f"the checkpoint's replay keeps {name} without a column of its own; this "
+                    "replay needs one (n_step > 1?)"
+                )
         self.cursor = int(state["cursor"])  # type: ignore[call-overload]
         self.size = int(state["size"])  # type: ignore[call-overload]
         self.added = self._saved_added(state)
@@ -395,7 +402,7 @@ class ReplayBuffer:
         else:  # saved by another layout: field by field
             for name in self.columns:
                 self.data[name][: self.size] = data[name][: self.size]
-        self._load_successor(state, data)
+        self._load_stores(saved, data)
         flags = state.get("flags")
         if self.flag_ids is not None:
             if not isinstance(flags, dict):
@@ -427,16 +434,23 @@ class ReplayBuffer:
             return int(flags["added"])
         return self.size if self.size < self.capacity else self.capacity + self.cursor
 
-    def _load_successor(self, state: dict[str, object], data: dict[str, Tensor]) -> None:
-        saved = state.get("successor")
-        if self.following is None:
-            return
-        following = self.following.name
-        if isinstance(saved, dict):
-            self.following.load_state_dict(saved)
-        elif following in data:  # saved with a column: spill every stored transition's
-            ids = torch.arange(self.added - self.size, self.added, device=self.device)
-            values = data[following][ids % self.capacity].reshape(self.size, -1)
-            self.following.spill_values(ids, values.to(self.table.dtype))
-        else:
-            raise ValueError(f"the checkpoint's replay has no {following}")
+    @staticmethod
+    def _saved_stores(state: dict[str, object]) -> dict[str, dict[str, object]]:
+        """The saved successor stores by the field each keeps: a list of them, or the one
+        ``successor`` that replays saved before there could be more."""
+        saved = state.get("successors", [])
+        if isinstance(state.get("successor"), dict):
+            saved = [state["successor"]]
+        assert isinstance(saved, list)
+        return {store["fields"][1]: store for store in saved}
+
+    def _load_stores(self, saved: dict[str, dict[str, object]], data: dict[str, Tensor]) -> None:
+        for store in self.stores:
+            if store.name in saved:
+                store.load_state_dict(saved[store.name])
+            elif store.name in data:  # saved with a column: spill every stored transition's
+                ids = torch.arange(self.added - self.size, self.added, device=self.device)
+                values = data[store.name][ids % self.capacity].reshape(self.size, -1)
+                store.spill_values(ids, values.to(self.table.dtype))
+            else:
+                raise ValueError(f"the checkpoint's replay has no {store.name}")

@@ -67,8 +67,11 @@ def test_replay_bytes_is_what_the_replay_allocates(algo: str) -> None:
     learner = LEARNERS[algo](config, env_config)
     buffer = learner.buffer
     assert LEARNERS[algo].replay_bytes(config, env_config) == buffer.nbytes
-    # Each observation is kept once: no column holds next_obs, the successor store does.
-    assert "next_obs" not in buffer.data
+    # Each observation is kept once: no column holds next_obs, a successor store does (and
+    # CMD-MADDPG's next_delta likewise).
+    kept_apart = {"next_obs", "next_delta"} if algo == "cmd-maddpg" else {"next_obs"}
+    assert {store.name for store in buffer.stores} == kept_apart
+    assert not kept_apart & set(buffer.data)
     obs_bytes = 4 * 1000 * math.prod(buffer.specs["obs"])
     assert buffer.table.nbytes + obs_bytes > buffer.nbytes > buffer.table.nbytes
 

@@ -1,4 +1,5 @@
-"""The replay keeps each observation once: next_obs read back as it was added, in every case."""
+"""The replay keeps each observation once: next_obs (and CMD-MADDPG's next_delta) read back as
+it was added, in every case."""
 
 import pytest
 import torch
@@ -29,7 +30,7 @@ def stream(steps: int, n_envs: int, end_every: int, seed: int = 0) -> list[dict[
 def held(buffer: ReplayBuffer, added: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     """What a ring of ``buffer.capacity`` should hold of the transitions ``added``, row by
     row (transition k in row k % capacity)."""
-    every = {name: torch.cat([batch[name] for batch in added]) for name in SPECS}
+    every = {name: torch.cat([batch[name] for batch in added]) for name in added[0]}
     total = len(every["obs"])
     kept = torch.arange(max(0, total - buffer.capacity), total)
     rows = kept % buffer.capacity
@@ -47,22 +48,21 @@ def test_next_obs_reads_back_as_added_across_episode_ends_and_wraps(
 ) -> None:
     # end_every=1: nearly every step ends an episode, so the spills outgrow their first room;
     # 37 is no multiple of 4; a ring of 9 is overwritten by most of each add of 5.
-    buffer = ReplayBuffer(capacity, SPECS, CPU, successor=("obs", "next_obs"))
+    buffer = ReplayBuffer(capacity, SPECS, CPU, successors=[("obs", "next_obs")])
     assert "next_obs" not in buffer.data
     batches = stream(30, n_envs, end_every)
     for k in range(1, len(batches) + 1):
         buffer.add(batches[k - 1])
         expected = held(buffer, batches[:k])
         assert all(torch.equal(stored(buffer)[name], expected[name]) for name in SPECS), k
-    assert buffer.following is not None
-    live = buffer.following.spill_count - buffer.following.first_spill
-    assert live == int((buffer.following.spill_of >= 0).sum())  # one per spilled row
+    live = buffer.stores[0].spill_count - buffer.stores[0].first_spill
+    assert live == int((buffer.stores[0].spill_of >= 0).sum())  # one per spilled row
     if end_every == 1:
-        assert len(buffer.following.spill) > max(1, capacity // SPILL_SHARE)  # it grew
+        assert len(buffer.stores[0].spill) > max(1, capacity // SPILL_SHARE)  # it grew
 
 
 def test_adds_of_another_size_keep_their_next_obs_whole() -> None:
-    buffer = ReplayBuffer(64, SPECS, CPU, successor=("obs", "next_obs"))
+    buffer = ReplayBuffer(64, SPECS, CPU, successors=[("obs", "next_obs")])
     batches = stream(6, 4, 100)
     sizes = [4, 4, 3, 3, 4, 2]  # the successor is no longer n rows on: nothing is lost
     pairs = zip(batches, sizes, strict=True)
@@ -74,10 +74,10 @@ def test_adds_of_another_size_keep_their_next_obs_whole() -> None:
 
 def test_a_saved_ring_resumes_to_the_same_reads() -> None:
     batches = stream(24, 4, 4, seed=1)
-    buffer = ReplayBuffer(30, SPECS, CPU, successor=("obs", "next_obs"))
+    buffer = ReplayBuffer(30, SPECS, CPU, successors=[("obs", "next_obs")])
     for batch in batches[:10]:
         buffer.add(batch)
-    restored = ReplayBuffer(30, SPECS, CPU, successor=("obs", "next_obs"))
+    restored = ReplayBuffer(30, SPECS, CPU, successors=[("obs", "next_obs")])
     restored.load_state_dict(buffer.state_dict())
     for batch in batches[10:]:
         buffer.add(batch)
@@ -94,7 +94,7 @@ def test_a_ring_saved_with_a_next_obs_column_loads_and_goes_on() -> None:
         old.add(batch)
     state = old.state_dict()
     del state["added"]  # as those checkpoints were saved
-    new = ReplayBuffer(24, SPECS, CPU, successor=("obs", "next_obs"))
+    new = ReplayBuffer(24, SPECS, CPU, successors=[("obs", "next_obs")])
     new.load_state_dict(state)
     assert all(torch.equal(stored(new)[k], v) for k, v in stored(old).items())
     for batch in batches[12:]:
@@ -107,7 +107,67 @@ def test_a_ring_saved_with_a_next_obs_column_loads_and_goes_on() -> None:
 
 
 def test_a_ring_without_the_column_does_not_load_where_one_is_needed() -> None:
-    buffer = ReplayBuffer(8, SPECS, CPU, successor=("obs", "next_obs"))
+    buffer = ReplayBuffer(8, SPECS, CPU, successors=[("obs", "next_obs")])
     buffer.add(stream(1, 4, 2)[0])
     with pytest.raises(ValueError, match="next_obs"):
         ReplayBuffer(8, SPECS, CPU).load_state_dict(buffer.state_dict())
+
+
+TWO_STORES = [("obs", "next_obs"), ("delta", "next_delta")]
+
+
+def with_delta(batches: list[dict[str, torch.Tensor]], seed: int) -> list[dict[str, torch.Tensor]]:
+    """``batches`` with a second chained field, as CMD-MADDPG's δ: each env's next ``delta``
+    is its ``next_delta`` except where its chain restarts, at steps of its own (so that the
+    two stores spill different rows)."""
+    generator = torch.Generator().manual_seed(seed)
+    n_envs = len(batches[0]["obs"])
+    delta = torch.rand(n_envs, 5, generator=generator)
+    out = []
+    for batch in batches:
+        next_delta = torch.rand(n_envs, 5, generator=generator)
+        out.append({**batch, "delta": delta, "next_delta": next_delta})
+        restart = torch.rand(n_envs, generator=generator) < 0.25
+        delta = torch.where(
+            restart[:, None], torch.rand(n_envs, 5, generator=generator), next_delta
+        )
+    return out
+
+
+def test_two_fields_kept_apart_at_once_read_back_as_added_and_resume() -> None:
+    specs = {**SPECS, "delta": (5,), "next_delta": (5,)}
+    batches = with_delta(stream(24, 4, 3, seed=3), seed=4)
+    buffer = ReplayBuffer(30, specs, CPU, successors=TWO_STORES)
+    assert not {"next_obs", "next_delta"} & set(buffer.data)
+    for k in range(1, 13):
+        buffer.add(batches[k - 1])
+        assert all(torch.equal(stored(buffer)[n], v) for n, v in held(buffer, batches[:k]).items())
+    restored = ReplayBuffer(30, specs, CPU, successors=TWO_STORES)
+    restored.load_state_dict(buffer.state_dict())
+    for batch in batches[12:]:
+        buffer.add(batch)
+        restored.add(batch)
+    assert all(torch.equal(stored(restored)[n], v) for n, v in held(buffer, batches).items())
+    spilled = [set((store.spill_of >= 0).nonzero().flatten().tolist()) for store in buffer.stores]
+    assert spilled[0] != spilled[1]  # each store spilled where its own chain restarted
+
+
+def test_a_ring_saved_with_one_store_loads_into_two_and_goes_on() -> None:
+    # CMD-MADDPG's checkpoints from before next_delta had a store: a column for it, and the
+    # one store of next_obs saved under "successor".
+    specs = {**SPECS, "delta": (5,), "next_delta": (5,)}
+    batches = with_delta(stream(20, 4, 3, seed=5), seed=6)
+    old = ReplayBuffer(24, specs, CPU, successors=TWO_STORES[:1])
+    for batch in batches[:12]:
+        old.add(batch)
+    state = old.state_dict()
+    saved = state.pop("successors")
+    assert isinstance(saved, list) and len(saved) == 1
+    state["successor"] = saved[0]
+    new = ReplayBuffer(24, specs, CPU, successors=TWO_STORES)
+    new.load_state_dict(state)
+    assert all(torch.equal(stored(new)[n], v) for n, v in stored(old).items())
+    for batch in batches[12:]:
+        old.add(batch)
+        new.add(batch)
+    assert all(torch.equal(stored(new)[n], v) for n, v in stored(old).items())

@@ -81,6 +81,7 @@ def tiny(algo: str, out: Path, episodes: int = 24, **extra: Any) -> TrainSpec:
 def test_smoke_run_through_the_command_line(
     algo: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    torch.set_num_threads(2)  # the run's --threads sets it (to the suite's own 1)
     code = main(
         [
             "train",
@@ -93,10 +94,13 @@ def test_smoke_run_through_the_command_line(
             "--out",
             str(tmp_path),
             "--quiet",
+            "--threads",
+            "1",
             *TINY,
         ]
     )
     assert code == 0
+    assert torch.get_num_threads() == 1
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["episodes"] == 16
     assert summary["updates"] > 0
@@ -344,6 +348,7 @@ def test_trajectories_are_reported(tmp_path: Path) -> None:
         (["train", "--algo", "maddpg", "--out", "x", "--set", "lr"], "field=value"),
         (["train", "--algo", "maddpg", "--out", "x", "--episodes", "0"], "episodes"),
         (["train", "--algo", "maddpg", "--out", "x", "--scenario", "9a9o"], "9a9o"),
+        (["train", "--algo", "maddpg", "--out", "x", "--threads", "0"], "threads"),
     ],
 )
 def test_bad_arguments_exit_non_zero_naming_the_problem(
