@@ -42,6 +42,22 @@ def stored(buffer: ReplayBuffer) -> dict[str, torch.Tensor]:
     return buffer.rows(torch.arange(buffer.size))
 
 
+def loads_and_goes_on(
+    old: ReplayBuffer,
+    state: dict[str, object],
+    new: ReplayBuffer,
+    rest: list[dict[str, torch.Tensor]],
+) -> None:
+    """``new``, loaded from ``state`` (what ``old`` saved), holds what ``old`` holds, and
+    still does after ``rest`` is added to both."""
+    new.load_state_dict(state)
+    assert all(torch.equal(stored(new)[k], v) for k, v in stored(old).items())
+    for batch in rest:
+        old.add(batch)
+        new.add(batch)
+    assert all(torch.equal(stored(new)[k], v) for k, v in stored(old).items())
+
+
 @pytest.mark.parametrize(("capacity", "n_envs", "end_every"), [(40, 4, 5), (37, 4, 1), (9, 5, 3)])
 def test_next_obs_reads_back_as_added_across_episode_ends_and_wraps(
     capacity: int, n_envs: int, end_every: int
@@ -95,12 +111,7 @@ def test_a_ring_saved_with_a_next_obs_column_loads_and_goes_on() -> None:
     state = old.state_dict()
     del state["added"]  # as those checkpoints were saved
     new = ReplayBuffer(24, SPECS, CPU, successors=[("obs", "next_obs")])
-    new.load_state_dict(state)
-    assert all(torch.equal(stored(new)[k], v) for k, v in stored(old).items())
-    for batch in batches[12:]:
-        old.add(batch)
-        new.add(batch)
-    assert all(torch.equal(stored(new)[k], v) for k, v in stored(old).items())
+    loads_and_goes_on(old, state, new, batches[12:])
     a = old.sample(16, torch.Generator().manual_seed(5))
     b = new.sample(16, torch.Generator().manual_seed(5))
     assert all(torch.equal(a[k], b[k]) for k in SPECS)
@@ -162,12 +173,7 @@ def test_a_ring_saved_with_one_store_loads_into_two_and_goes_on() -> None:
         old.add(batch)
     state = old.state_dict()
     saved = state.pop("successors")
-    assert isinstance(saved, list) and len(saved) == 1
+    assert isinstance(saved, list)
+    assert len(saved) == 1
     state["successor"] = saved[0]
-    new = ReplayBuffer(24, specs, CPU, successors=TWO_STORES)
-    new.load_state_dict(state)
-    assert all(torch.equal(stored(new)[n], v) for n, v in stored(old).items())
-    for batch in batches[12:]:
-        old.add(batch)
-        new.add(batch)
-    assert all(torch.equal(stored(new)[n], v) for n, v in stored(old).items())
+    loads_and_goes_on(old, state, ReplayBuffer(24, specs, CPU, successors=TWO_STORES), batches[12:])
