@@ -384,19 +384,23 @@ class ReplayBuffer:
         ``SuccessorStore`` (a column of its own) or before the ring was one table (a tensor
         per field)."""
         saved = self._saved_stores(state)
+        data = state["data"]
+        assert isinstance(data, dict)
+        # Refused before anything is overwritten.
         for name in saved:
             if name in self.columns:
                 raise ValueError(
                     f"the checkpoint's replay keeps {name} without a column of its own; this "
                     "replay needs one (n_step > 1?)"
                 )
+        for store in self.stores:
+            if store.name not in saved and store.name not in data:
+                raise ValueError(f"the checkpoint's replay has no {store.name}")
         self.cursor = int(state["cursor"])  # type: ignore[call-overload]
         self.size = int(state["size"])  # type: ignore[call-overload]
         self.added = self._saved_added(state)
         table = state.get("table")
         same_layout = state.get("fields") == list(self.columns)
-        data = state["data"]
-        assert isinstance(data, dict)
         if isinstance(table, Tensor) and same_layout and table.shape[1:] == self.table.shape[1:]:
             self.table[: self.size] = table[: self.size]
         else:  # saved by another layout: field by field
@@ -448,9 +452,7 @@ class ReplayBuffer:
         for store in self.stores:
             if store.name in saved:
                 store.load_state_dict(saved[store.name])
-            elif store.name in data:  # saved with a column: spill every stored transition's
+            else:  # saved with a column: spill every stored transition's
                 ids = torch.arange(self.added - self.size, self.added, device=self.device)
                 values = data[store.name][ids % self.capacity].reshape(self.size, -1)
                 store.spill_values(ids, values.to(self.table.dtype))
-            else:
-                raise ValueError(f"the checkpoint's replay has no {store.name}")

@@ -177,3 +177,18 @@ def test_a_ring_saved_with_one_store_loads_into_two_and_goes_on() -> None:
     assert len(saved) == 1
     state["successor"] = saved[0]
     loads_and_goes_on(old, state, ReplayBuffer(24, specs, CPU, successors=TWO_STORES), batches[12:])
+
+
+def test_a_ring_without_a_kept_field_is_refused_before_anything_is_overwritten() -> None:
+    specs = {**SPECS, "delta": (5,), "next_delta": (5,)}
+    buffer = ReplayBuffer(24, specs, CPU, successors=TWO_STORES)
+    batches = with_delta(stream(4, 4, 3, seed=7), seed=8)
+    for batch in batches:
+        buffer.add(batch)
+    before = stored(buffer)
+    other = ReplayBuffer(24, SPECS, CPU, successors=TWO_STORES[:1])  # a MADDPG replay
+    other.add(stream(1, 4, 2)[0])
+    with pytest.raises(ValueError, match="next_delta"):
+        buffer.load_state_dict(other.state_dict())
+    assert buffer.size == 16
+    assert all(torch.equal(stored(buffer)[k], v) for k, v in before.items())
