@@ -205,9 +205,10 @@ class MaddpgConfig:
         "(8 bits of mantissa) for the hidden layers of every network in the update, while the "
         "weights, the optimiser state, the gradients, the losses and the output layers (Q "
         "values, pre-tanh actions) stay float32; acting, storing and evaluation are float32 "
-        "either way. Faster on CPUs with bfloat16 instructions (AVX512-BF16, AMX) and on "
-        "GPUs (docs/benchmarks.md); changes the numbers, so a run is reproducible only "
-        "against runs with the same value.",
+        "either way. Meant for CPUs with bfloat16 instructions (AVX512-BF16, AMX) and GPUs; "
+        "measured on an AVX512-BF16 CPU only (docs/benchmarks.md: one update 1.3-1.8x "
+        "faster at 5-10 UAVs, less or none at 3 and 20). Changes the numbers, so a run is "
+        "reproducible only against runs with the same value.",
         choices=("float32", "bfloat16"),
     )
 
