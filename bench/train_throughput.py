@@ -393,7 +393,7 @@ def report(
         )
         figures["cmd_maddpg_budget_s_extrapolated"] = s
     for name, r in ours.items():  # the --variant rows, each against its default row
-        algo = name.split()[0]
+        algo = r["algo"]
         if name == algo or algo not in ours:
             continue
         s = r["budget_s_extrapolated"]

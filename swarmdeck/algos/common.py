@@ -5,20 +5,11 @@ forward pass for all agents is one batched matmul (``torch.baddbmm``), not a Pyt
 small modules. Shapes: A = agents, b = batch.
 """
 
-import contextlib
 import math
 from itertools import pairwise
 
 import torch
 from torch import Tensor, nn
-
-
-def without_autocast(x: Tensor) -> contextlib.AbstractContextManager[None]:
-    """Inside an autocast to a lower precision (``update_dtype``), a context that leaves it,
-    for what must keep float32's resolution; elsewhere a context that does nothing."""
-    if torch.is_autocast_enabled(x.device.type):
-        return torch.autocast(x.device.type, enabled=False)
-    return contextlib.nullcontext()
 
 
 class BatchedLinear(nn.Module):
@@ -53,8 +44,8 @@ class BatchedLinear(nn.Module):
         if detached:
             weight, bias = weight.detach(), bias.detach()
         weight, bias = weight.expand(A, -1, -1), bias.expand(A, -1, -1)
-        if self.full_precision:
-            with without_autocast(x):
+        if self.full_precision and torch.is_autocast_enabled(x.device.type):
+            with torch.autocast(x.device.type, enabled=False):  # leave it, for this layer
                 return torch.baddbmm(bias, x.float(), weight)
         return torch.baddbmm(bias, x, weight)
 

@@ -396,6 +396,17 @@ class ReplayBuffer:
         for store in self.stores:
             if store.name not in saved and store.name not in data:
                 raise ValueError(f"the checkpoint's replay has no {store.name}")
+        flags, priorities = state.get("flags"), state.get("priorities")
+        if self.flag_ids is not None and not isinstance(flags, dict):
+            raise ValueError(
+                "zone_replay_share: the checkpoint's replay was saved without the flagged "
+                "transitions' positions (trained with zone_replay_share=0)"
+            )
+        if self.priorities is not None and not isinstance(priorities, dict):
+            raise ValueError(
+                "priority_replay: the checkpoint's replay was saved without priorities "
+                "(trained with priority_replay=0)"
+            )
         self.cursor = int(state["cursor"])  # type: ignore[call-overload]
         self.size = int(state["size"])  # type: ignore[call-overload]
         self.added = self._saved_added(state)
@@ -407,23 +418,13 @@ class ReplayBuffer:
             for name in self.columns:
                 self.data[name][: self.size] = data[name][: self.size]
         self._load_stores(saved, data)
-        flags = state.get("flags")
         if self.flag_ids is not None:
-            if not isinstance(flags, dict):
-                raise ValueError(
-                    "zone_replay_share: the checkpoint's replay was saved without the flagged "
-                    "transitions' positions (trained with zone_replay_share=0)"
-                )
+            assert isinstance(flags, dict)
             self.added, self.first_flag = int(flags["added"]), int(flags["first"])
             self.flag_count = int(flags["count"])
             self.flag_ids.copy_(flags["ids"])
         if self.priorities is not None:
-            priorities = state.get("priorities")
-            if not isinstance(priorities, dict):
-                raise ValueError(
-                    "priority_replay: the checkpoint's replay was saved without priorities "
-                    "(trained with priority_replay=0)"
-                )
+            assert isinstance(priorities, dict)
             self.priorities[: self.size] = priorities["values"][: self.size]
             self.max_priority = float(priorities["max"])
 

@@ -90,9 +90,12 @@ def test_the_flagged_positions_survive_a_state_round_trip() -> None:
 
 def test_a_replay_saved_without_flags_is_refused_naming_the_field() -> None:
     plain = filled(0.0, 10, BATCHES)
-    shared = ReplayBuffer(10, {"id": ()}, CPU, flagged_share=0.25)
+    shared = filled(0.25, 10, BATCHES[:1])
+    held = shared.rows(torch.arange(shared.size))["id"]
     with pytest.raises(ValueError, match="zone_replay_share"):
         shared.load_state_dict(plain.state_dict())
+    # Refused before anything was overwritten.
+    assert torch.equal(shared.rows(torch.arange(shared.size))["id"], held)
 
 
 @pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
