@@ -14,7 +14,9 @@ from torch import Tensor, nn
 
 class BatchedLinear(nn.Module):
     """``A`` independent linear layers: (A, b, in) -> (A, b, out). ``shared``: one layer that
-    every agent uses (parameter sharing), stored once and broadcast over the agent axis.
+    every agent uses (parameter sharing), stored once and broadcast over the agent axis;
+    ``own_bias``: a shared layer whose bias is still each agent's own (an agent's identity,
+    as a one-hot of its index in the input would be).
     ``full_precision``: an output layer, computed in float32 even inside an autocast to
     bfloat16 (``update_dtype``): the losses compare its values (Q, pre-tanh actions) at
     float32's resolution, and it is the smallest product of its network."""
@@ -26,44 +28,74 @@ class BatchedLinear(nn.Module):
         out_features: int,
         shared: bool = False,
         full_precision: bool = False,
+        own_bias: bool = False,
     ) -> None:
         super().__init__()
         stacked = 1 if shared else n_agents
         bound = 1.0 / math.sqrt(in_features)  # nn.Linear's default initialisation
+        self.n_agents = n_agents
         self.weight = nn.Parameter(torch.empty(stacked, in_features, out_features))
-        self.bias = nn.Parameter(torch.empty(stacked, 1, out_features))
+        self.bias = nn.Parameter(torch.empty(n_agents if own_bias else stacked, 1, out_features))
         nn.init.uniform_(self.weight, -bound, bound)
         nn.init.uniform_(self.bias, -bound, bound)
         self.full_precision = full_precision
 
-    def forward(self, x: Tensor, first: bool = False, detached: bool = False) -> Tensor:
-        """(A, b, in) -> (A, b, out). ``first``: the first A layers of a larger stack (e.g.
-        each agent's first twin critic); ``detached``: no gradient reaches the weights."""
-        A = x.shape[0]  # expanding to the stack's own size is a no-op view
+    def forward(
+        self, x: Tensor, first: bool = False, detached: bool = False, agents: int | None = None
+    ) -> Tensor:
+        """(A, b, in) -> (A, b, out); or (b, in), one input for all A agents (``agents``, by
+        default the stack's size), as the critics' joint input is. ``first``: the first A
+        layers of a larger stack (e.g. each agent's first twin critic); ``detached``: no
+        gradient reaches the weights."""
+        A = x.shape[0] if x.dim() == 3 else agents or self.n_agents
         weight, bias = (self.weight[:A], self.bias[:A]) if first else (self.weight, self.bias)
         if detached:
             weight, bias = weight.detach(), bias.detach()
-        weight, bias = weight.expand(A, -1, -1), bias.expand(A, -1, -1)
         if self.full_precision and torch.is_autocast_enabled(x.device.type):
             with torch.autocast(x.device.type, enabled=False):  # leave it, for this layer
-                return torch.baddbmm(bias, x.float(), weight)
-        return torch.baddbmm(bias, x, weight)
+                return self._product(x.float(), weight, bias, A)
+        return self._product(x, weight, bias, A)
+
+    @staticmethod
+    def _product(x: Tensor, weight: Tensor, bias: Tensor, A: int) -> Tensor:
+        if x.dim() == 2 and weight.shape[0] == 1:
+            # One input through one shared weight: a single product, each agent's bias added.
+            y = torch.mm(x, weight[0])
+            return (y + bias.to(y.dtype)).expand(A, -1, -1)
+        x = x.expand(A, -1, -1)  # a no-op view where it is (A, b, in) already
+        return torch.baddbmm(bias.expand(A, -1, -1), x, weight.expand(A, -1, -1))
 
     def agent(self, i: int, x: Tensor) -> Tensor:
         """Agent ``i``'s layer alone: (b, in) -> (b, out) (for acting, never autocast)."""
-        k = i if self.weight.shape[0] > 1 else 0  # a shared layer is every agent's
-        return torch.addmm(self.bias[k], x, self.weight[k])
+        w = i if self.weight.shape[0] > 1 else 0  # a shared layer is every agent's
+        k = i if self.bias.shape[0] > 1 else 0
+        return torch.addmm(self.bias[k], x, self.weight[w])
 
 
 class BatchedMLP(nn.Module):
-    """``A`` independent MLPs with ReLU hidden layers: (A, b, in) -> (A, b, out); ``shared``:
-    one MLP for every agent. The last layer is ``full_precision``."""
+    """``A`` independent MLPs with ReLU hidden layers: (A, b, in) -> (A, b, out), or (b, in)
+    -> (A, b, out) for one input to all; ``shared``: one MLP for every agent, and
+    ``own_first_bias``: the first layer's bias each agent's own (the agent's identity). The
+    last layer is ``full_precision``."""
 
-    def __init__(self, n_agents: int, sizes: list[int], shared: bool = False) -> None:
+    def __init__(
+        self,
+        n_agents: int,
+        sizes: list[int],
+        shared: bool = False,
+        own_first_bias: bool = False,
+    ) -> None:
         super().__init__()
         pairs = list(pairwise(sizes))
         self.layers = nn.ModuleList(
-            BatchedLinear(n_agents, a, b, shared, full_precision=k == len(pairs) - 1)
+            BatchedLinear(
+                n_agents,
+                a,
+                b,
+                shared,
+                full_precision=k == len(pairs) - 1,
+                own_bias=own_first_bias and k == 0,
+            )
             for k, (a, b) in enumerate(pairs)
         )
 
@@ -72,20 +104,25 @@ class BatchedMLP(nn.Module):
         return [layer for layer in self.layers if isinstance(layer, BatchedLinear)]
 
     def forward(self, x: Tensor) -> Tensor:
-        *hidden, last = self.layers
-        for layer in hidden:
-            x = torch.relu(layer(x))
-        out: Tensor = last(x)
-        return out
+        first, *rest = self.layers
+        x = first(x)
+        for layer in rest:
+            x = layer(torch.relu(x))
+        return x
 
 
 def clip_grad_per_agent(module: nn.Module, max_norm: float) -> None:
-    """Clip each agent's gradient norm (over all its parameters) to ``max_norm``; a shared
-    network's is clipped as one agent's."""
+    """Clip each agent's gradient norm (over all its parameters) to ``max_norm``; a network
+    whose parameters are not all stacked per agent (shared, with or without each agent's own
+    biases) is clipped as one agent's."""
     grads = [p.grad for p in module.parameters() if p.grad is not None]
     if not grads:
         return
-    squared = torch.stack([g.reshape(g.shape[0], -1).square().sum(1) for g in grads]).sum(0)
+    if len({g.shape[0] for g in grads}) > 1:
+        grads_flat = [g.reshape(1, -1) for g in grads]
+    else:
+        grads_flat = [g.reshape(g.shape[0], -1) for g in grads]
+    squared = torch.stack([g.square().sum(1) for g in grads_flat]).sum(0)
     scale = (max_norm / (squared.sqrt() + 1e-6)).clamp(max=1.0)
     for g in grads:
         g.mul_(scale.reshape(-1, *([1] * (g.dim() - 1))))

@@ -98,6 +98,18 @@ class MaddpgConfig:
         "learns from all of the UAVs' gradients, averaged. The critics stay one per UAV. "
         "False: the paper's separate actors.",
     )
+    shared_critic: bool = spec(
+        False,
+        "One critic network for every UAV (parameter sharing) instead of one each: it reads "
+        "the same joint observations and actions (and CMD-MADDPG's δ) for every UAV, and "
+        "only its first layer's bias is each UAV's own, which tells it whose value it gives "
+        "(as a one-hot of the UAV's index in the input would). The joint input's product "
+        "with the first layer is then computed once per batch instead of once per UAV, so an "
+        "update's work grows about linearly with the UAVs instead of with their square. "
+        "The critic learns from all the UAVs' errors, averaged; its gradient is clipped as "
+        "one network's. Applies to the zone critics too. Not with twin_critics. False: the "
+        "paper's one critic per UAV.",
+    )
     twin_critics: bool = spec(
         False,
         "Two critics per UAV, each trained toward the smaller of their two target values "
@@ -218,6 +230,11 @@ class MaddpgConfig:
             raise ValueError(
                 "priority_replay: cannot be combined with zone_replay_share (both choose "
                 "what each batch draws); set one of them to 0"
+            )
+        if self.shared_critic and self.twin_critics:
+            raise ValueError(
+                "shared_critic: one critic for every UAV cannot be combined with twin_critics "
+                "(two per UAV); set one of them to false"
             )
         if self.shield_imitation_ramp and (
             self.shield_imitation == 0 or self.zone_penalty_ramp == 0

@@ -61,12 +61,12 @@ class MADDPG:
         self.obs_dim = obs_dim(env_config)
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
         torch.manual_seed(seed)  # network initialisation
-        N, D, H = self.n_agents, self.obs_dim, config.hidden
+        N, D = self.n_agents, self.obs_dim
         self.actor = self.build_actor().to(self.device)
         critic_in = N * D + N * 2 + self.critic_extra_dim()
         # Twin critics: agent i's two are rows i and N + i of one stack.
         self.n_critics = 2 * N if config.twin_critics else N
-        self.critic = BatchedMLP(self.n_critics, [critic_in, H, H, 1]).to(self.device)
+        self.critic = self.build_critic(self.n_critics, critic_in)
         self.target_actor = copy.deepcopy(self.actor)
         self.target_critic = copy.deepcopy(self.critic)
         self.actor_opt = adam(self.actor, config.actor_lr)
@@ -74,7 +74,7 @@ class MADDPG:
         # ``zone_critic``: each UAV's zone penalties get a critic of their own, same input.
         self.zone_q: BatchedMLP | None = None
         if config.zone_critic:
-            self.zone_q = BatchedMLP(N, [critic_in, H, H, 1]).to(self.device)
+            self.zone_q = self.build_critic(N, critic_in)
             self.target_zone_q = copy.deepcopy(self.zone_q)
             self.zone_q_opt = adam(self.zone_q, config.critic_lr)
         specs = self.replay_specs(config, env_config)
@@ -97,6 +97,19 @@ class MADDPG:
         training loop sets it from its progress."""
         self.priority_beta = config.priority_beta
         """Prioritized replay's importance exponent now; the training loop raises it."""
+
+    def build_critic(self, count: int, critic_in: int) -> BatchedMLP:
+        """``count`` critics on the joint input (b, In), one MLP each; or, ``shared_critic``,
+        one MLP for all, whose first layer's bias is each critic's own: the joint input's
+        product with the first layer is then computed once for every UAV."""
+        H, shared = self.config.hidden, self.config.shared_critic
+        mlp = BatchedMLP(count, [critic_in, H, H, 1], shared, own_first_bias=shared)
+        return mlp.to(self.device)
+
+    def per_critic_sum(self, losses: Tensor) -> Tensor:
+        """The critics' losses (K,) as one: their sum, each critic its own gradient; one
+        shared critic's, their mean (as ``shared_actor``'s actor loss)."""
+        return losses.mean() if self.config.shared_critic else losses.sum()
 
     # ----------------------------------------------------------- ALGO LOGIC: the actor
     def build_actor(self) -> nn.Module:
@@ -274,7 +287,7 @@ class MADDPG:
                 next_actions.transpose(0, 1).reshape(b, -1),
                 self.critic_extra(batch, nxt=True),
             )
-            next_q = self.target_critic(next_in.expand(K, -1, -1))[..., 0]  # (K, b)
+            next_q = self.target_critic(next_in)[..., 0]  # (K, b)
             if K > N:  # clipped double Q: the smaller of each agent's two
                 next_q = torch.minimum(next_q[:N], next_q[N:])
             alive = 1.0 - batch["terminated"]
@@ -285,15 +298,13 @@ class MADDPG:
         taken = batch["action"].reshape(b, -1)
         stored_in = self._critic_input(obs_joint, taken, extra)
         with self.lowered():
-            q = self.critic(stored_in.expand(K, -1, -1))[..., 0]  # (K, b)
+            q = self.critic(stored_in)[..., 0]  # (K, b)
         # (K, b) as (critics per agent, N, b): each agent's critics against its one target.
         td = q.view(-1, N, b) - y
-        if weight is None:
-            critic_loss = td.square().mean(-1).sum()
-        else:  # prioritized: importance-weighted
-            critic_loss = (weight * td.square()).mean(-1).sum()
+        squared = td.square() if weight is None else weight * td.square()  # PER: weighted
+        critic_loss = self.per_critic_sum(squared.mean(-1).reshape(-1))
         self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
+        critic_loss.backward()  # type: ignore[no-untyped-call]  # (torch leaves it untyped)
         clip_grad_per_agent(self.critic, c.grad_clip)
         self.critic_opt.step()
 
@@ -312,7 +323,7 @@ class MADDPG:
             if self.zone_q is not None:
                 soft_update(self.target_zone_q, self.zone_q, c.tau)
         return {
-            "critic_loss": critic_loss.item() / K,
+            "critic_loss": squared.detach().mean(-1).sum().item() / K,  # per critic
             "actor_loss": self.last_actor_loss,
             "q_mean": q.detach()[:N].mean().item(),
         }
@@ -332,15 +343,15 @@ class MADDPG:
         plus their discounted value one step on; returns their errors (N, b), or None."""
         if self.zone_q is None:
             return None
-        c, N = self.config, self.n_agents
+        c = self.config
         with torch.no_grad(), self.lowered():
-            next_q = self.target_zone_q(next_in.expand(N, -1, -1))[..., 0]
+            next_q = self.target_zone_q(next_in)[..., 0]
             alive = 1.0 - batch["terminated"]
             y = batch["zone_reward"].T + batch.get("discount", c.gamma) * alive * next_q
         with self.lowered():
-            td: Tensor = self.zone_q(stored_in.expand(N, -1, -1))[..., 0] - y
+            td: Tensor = self.zone_q(stored_in)[..., 0] - y
         squared = td.square() if weight is None else weight * td.square()
-        loss: Tensor = squared.mean(-1).sum()
+        loss = self.per_critic_sum(squared.mean(-1))
         self.zone_q_opt.zero_grad(set_to_none=True)
         loss.backward()  # type: ignore[no-untyped-call]  # (torch leaves it untyped)
         clip_grad_per_agent(self.zone_q, c.grad_clip)
@@ -434,9 +445,11 @@ class MADDPG:
         N = self.n_agents
         agents = torch.arange(N, device=self.device)
         with torch.no_grad():
-            pre = entry(stored_in.expand(N, -1, -1), first=True)
+            pre = entry(stored_in, first=True, agents=N)
             rows = N * self.obs_dim + 2 * agents[:, None] + torch.arange(2, device=self.device)
-            own_rows = entry.weight[agents[:, None], rows]  # (N, 2, H): agent i's action rows
+            # A shared critic's one weight, seen as every agent's (a view, no copy).
+            stack = entry.weight.expand(max(N, entry.weight.shape[0]), -1, -1)
+            own_rows = stack[agents[:, None], rows]  # (N, 2, H): agent i's action rows
         x = pre + torch.bmm(fresh - stored.transpose(0, 1), own_rows)
         for layer in rest:
             x = layer(torch.relu(x), first=True, detached=True)
@@ -453,9 +466,9 @@ class MADDPG:
             batch["action"].reshape(b, -1),
             self.critic_extra(batch, nxt=False),
         )
-        q: Tensor = self.critic(joint.expand(self.n_critics, -1, -1))[: self.n_agents, :, 0]
+        q: Tensor = self.critic(joint)[: self.n_agents, :, 0]
         if self.zone_q is not None:  # the whole reward's value: the two critics' sum
-            q = q + self.zone_q(joint.expand(self.n_agents, -1, -1))[..., 0]
+            q = q + self.zone_q(joint)[..., 0]
         return q
 
     @staticmethod

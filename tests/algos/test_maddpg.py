@@ -10,11 +10,14 @@ from swarmdeck.algos import CONFIGS, LEARNERS
 from swarmdeck.env import make, scenario_config
 
 
+@pytest.mark.parametrize("shared_critic", [False, True])
 @pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
 def test_actor_q_equals_the_critic_on_the_joint_input_with_the_own_action_replaced(
-    algo: str,
+    algo: str, shared_critic: bool
 ) -> None:
-    config = CONFIGS[algo](n_envs=4, buffer_size=1000, batch_size=32, hidden=16)
+    config = CONFIGS[algo](
+        n_envs=4, buffer_size=1000, batch_size=32, hidden=16, shared_critic=shared_critic
+    )
     env_config = scenario_config("5a5o")
     learner = LEARNERS[algo](config, env_config, seed=3)
     env = make("5a5o", n_envs=4, seed=3)

@@ -123,6 +123,7 @@ def test_smoke_run_through_the_command_line(
         ("maddpg", {"zone_penalty_ramp": 0.5}),
         ("cmd-maddpg", {"zone_replay_share": 0.25}),
         ("cmd-maddpg", {"shared_actor": True}),
+        ("cmd-maddpg", {"shared_critic": True, "zone_critic": True, "priority_replay": 0.6}),
         # TD3's options with n-step targets (whose window the checkpoint must keep)
         # (and prioritized replay, whose priorities the checkpoint must keep).
         (

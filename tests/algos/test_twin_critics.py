@@ -113,11 +113,11 @@ def test_the_actors_follow_the_first_critic_only() -> None:
 
 
 def _target_inputs(learner: MADDPG) -> Tensor:
-    """The joint input the target critics saw in one update."""
+    """The joint input (b, In) the target critics saw in one update (one for all)."""
     seen: list[Tensor] = []
 
     def hook(_: nn.Module, args: tuple[Tensor, ...]) -> None:
-        seen.append(args[0][0].clone())
+        seen.append(args[0].clone())
 
     handle = learner.target_critic.register_forward_pre_hook(hook)
     learner.update()
