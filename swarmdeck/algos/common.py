@@ -75,8 +75,10 @@ class BatchedLinear(nn.Module):
 class BatchedMLP(nn.Module):
     """``A`` independent MLPs with ReLU hidden layers: (A, b, in) -> (A, b, out), or (b, in)
     -> (A, b, out) for one input to all; ``shared``: one MLP for every agent, and
-    ``own_first_bias``: the first layer's bias each agent's own (the agent's identity). The
-    last layer is ``full_precision``."""
+    ``own_first_bias``: the first layer's bias each agent's own (the agent's identity).
+    ``own_in``: a second input to the first layer, each agent's own (A, b, own_in), through
+    one weight for all agents (``own_weight``, no bias), added to the first layer's output.
+    The last layer is ``full_precision``."""
 
     def __init__(
         self,
@@ -84,6 +86,7 @@ class BatchedMLP(nn.Module):
         sizes: list[int],
         shared: bool = False,
         own_first_bias: bool = False,
+        own_in: int = 0,
     ) -> None:
         super().__init__()
         pairs = list(pairwise(sizes))
@@ -98,17 +101,30 @@ class BatchedMLP(nn.Module):
             )
             for k, (a, b) in enumerate(pairs)
         )
+        self.own_weight: nn.Parameter | None = None
+        if own_in > 0:
+            bound = 1.0 / math.sqrt(own_in)
+            self.own_weight = nn.Parameter(torch.empty(1, own_in, sizes[1]))
+            nn.init.uniform_(self.own_weight, -bound, bound)
 
     def linears(self) -> list[BatchedLinear]:
         """The layers, first to last."""
         return [layer for layer in self.layers if isinstance(layer, BatchedLinear)]
 
-    def forward(self, x: Tensor) -> Tensor:
+    def forward(self, x: Tensor, own: Tensor | None = None) -> Tensor:
         first, *rest = self.layers
         x = first(x)
+        if own is not None:
+            x = x + self.own_product(own)
         for layer in rest:
             x = layer(torch.relu(x))
         return x
+
+    def own_product(self, own: Tensor, detached: bool = False) -> Tensor:
+        """(A, b, own_in) -> (A, b, hidden): the own input's part of the first layer."""
+        assert self.own_weight is not None, "this MLP has no own input (own_in=0)"
+        weight = self.own_weight.detach() if detached else self.own_weight
+        return torch.matmul(own, weight)
 
 
 def clip_grad_per_agent(module: nn.Module, max_norm: float) -> None:

@@ -100,11 +100,20 @@ class MADDPG:
 
     def build_critic(self, count: int, critic_in: int) -> BatchedMLP:
         """``count`` critics on the joint input (b, In), one MLP each; or, ``shared_critic``,
-        one MLP for all, whose first layer's bias is each critic's own: the joint input's
-        product with the first layer is then computed once for every UAV."""
+        one MLP for all, whose first layer's bias is each critic's own and which also reads
+        its UAV's own observation and action (``own_input``) through a weight of its own:
+        the joint input's product with the first layer is then computed once for every UAV."""
         H, shared = self.config.hidden, self.config.shared_critic
-        mlp = BatchedMLP(count, [critic_in, H, H, 1], shared, own_first_bias=shared)
+        own_in = self.obs_dim + 2 if shared else 0
+        mlp = BatchedMLP(count, [critic_in, H, H, 1], shared, shared, own_in)
         return mlp.to(self.device)
+
+    def own_input(self, obs: Tensor, actions: Tensor) -> Tensor | None:
+        """(N, b, D + 2) each UAV's own observation and action, from (b, N, D) and (b, N, 2),
+        for a shared critic; None for separate critics (each has its UAV's columns)."""
+        if not self.config.shared_critic:
+            return None
+        return torch.cat((obs, actions), -1).transpose(0, 1)
 
     def per_critic_sum(self, losses: Tensor) -> Tensor:
         """The critics' losses (K,) as one: their sum, each critic its own gradient; one
@@ -287,7 +296,8 @@ class MADDPG:
                 next_actions.transpose(0, 1).reshape(b, -1),
                 self.critic_extra(batch, nxt=True),
             )
-            next_q = self.target_critic(next_in)[..., 0]  # (K, b)
+            next_own = self.own_input(batch["next_obs"], next_actions.transpose(0, 1))
+            next_q = self.target_critic(next_in, next_own)[..., 0]  # (K, b)
             if K > N:  # clipped double Q: the smaller of each agent's two
                 next_q = torch.minimum(next_q[:N], next_q[N:])
             alive = 1.0 - batch["terminated"]
@@ -297,8 +307,9 @@ class MADDPG:
         extra = self.critic_extra(batch, nxt=False)
         taken = batch["action"].reshape(b, -1)
         stored_in = self._critic_input(obs_joint, taken, extra)
+        stored_own = self.own_input(batch["obs"], batch["action"])
         with self.lowered():
-            q = self.critic(stored_in)[..., 0]  # (K, b)
+            q = self.critic(stored_in, stored_own)[..., 0]  # (K, b)
         # (K, b) as (critics per agent, N, b): each agent's critics against its one target.
         td = q.view(-1, N, b) - y
         squared = td.square() if weight is None else weight * td.square()  # PER: weighted
@@ -308,7 +319,9 @@ class MADDPG:
         clip_grad_per_agent(self.critic, c.grad_clip)
         self.critic_opt.step()
 
-        zone_td = self._zone_critic_step(batch, next_in, stored_in, weight)
+        zone_td = self._zone_critic_step(
+            batch, (next_in, next_own), (stored_in, stored_own), weight
+        )
         if weight is not None:  # prioritized: the batch's priorities refreshed
             largest = td.detach().abs().amax((0, 1))
             if zone_td is not None:
@@ -317,7 +330,7 @@ class MADDPG:
 
         self.updates += 1
         if self.updates % c.policy_delay == 0:
-            self.last_actor_loss = self._actor_step(batch, stored_in)
+            self.last_actor_loss = self._actor_step(batch, stored_in, stored_own)
             soft_update(self.target_actor, self.actor, c.tau)
             soft_update(self.target_critic, self.critic, c.tau)
             if self.zone_q is not None:
@@ -337,19 +350,24 @@ class MADDPG:
         return torch.autocast(self.device.type, dtype=getattr(torch, self.config.update_dtype))
 
     def _zone_critic_step(
-        self, batch: dict[str, Tensor], next_in: Tensor, stored_in: Tensor, weight: Tensor | None
+        self,
+        batch: dict[str, Tensor],
+        next_in: tuple[Tensor, Tensor | None],
+        stored_in: tuple[Tensor, Tensor | None],
+        weight: Tensor | None,
     ) -> Tensor | None:
         """One gradient step of the zone critics (``zone_critic``) toward the zone penalties
-        plus their discounted value one step on; returns their errors (N, b), or None."""
+        plus their discounted value one step on; returns their errors (N, b), or None. The
+        inputs are (joint input, own input) pairs, at t + 1 and t."""
         if self.zone_q is None:
             return None
         c = self.config
         with torch.no_grad(), self.lowered():
-            next_q = self.target_zone_q(next_in)[..., 0]
+            next_q = self.target_zone_q(*next_in)[..., 0]
             alive = 1.0 - batch["terminated"]
             y = batch["zone_reward"].T + batch.get("discount", c.gamma) * alive * next_q
         with self.lowered():
-            td: Tensor = self.zone_q(stored_in)[..., 0] - y
+            td: Tensor = self.zone_q(*stored_in)[..., 0] - y
         squared = td.square() if weight is None else weight * td.square()
         loss = self.per_critic_sum(squared.mean(-1))
         self.zone_q_opt.zero_grad(set_to_none=True)
@@ -358,16 +376,20 @@ class MADDPG:
         self.zone_q_opt.step()
         return td.detach()
 
-    def _actor_step(self, batch: dict[str, Tensor], stored_in: Tensor) -> float:
+    def _actor_step(
+        self, batch: dict[str, Tensor], stored_in: Tensor, stored_own: Tensor | None
+    ) -> float:
         """One gradient step of every actor; returns the mean of the agents' losses."""
         c = self.config
         with self.lowered():
             # Each agent's critic sees its own fresh action and the others' stored actions.
             logits = self.actor_logits(self.actor, batch, nxt=False)  # (N, b, 2)
             fresh = torch.tanh(logits)
-            actor_q = self.q_with_own_action(stored_in, fresh, batch["action"])
+            actor_q = self.q_with_own_action(stored_in, fresh, batch["action"], own=stored_own)
             if self.zone_q is not None:  # the zones' value, at the curriculum's current share
-                zone_q = self.q_with_own_action(stored_in, fresh, batch["action"], self.zone_q)
+                zone_q = self.q_with_own_action(
+                    stored_in, fresh, batch["action"], self.zone_q, stored_own
+                )
                 actor_q = actor_q + self.zone_penalty_scale * zone_q
         per_agent = -actor_q.mean(1) + c.action_reg * logits.square().mean((1, 2))  # (N,)
         if c.shield_imitation > 0:
@@ -429,7 +451,12 @@ class MADDPG:
         return turn.clamp(-1.0, 1.0), moved
 
     def q_with_own_action(
-        self, stored_in: Tensor, fresh: Tensor, stored: Tensor, critic: BatchedMLP | None = None
+        self,
+        stored_in: Tensor,
+        fresh: Tensor,
+        stored: Tensor,
+        critic: BatchedMLP | None = None,
+        own: Tensor | None = None,
     ) -> Tensor:
         """(N, b) every critic i (of ``critic``, by default the critics) on the stored joint
         input (b, In) with agent i's action replaced by its fresh one (``fresh`` (N, b, 2),
@@ -440,16 +467,23 @@ class MADDPG:
         large joint part is computed once, without a graph, and no per-agent copy of the joint
         input is built. Gradients reach ``fresh`` only; the critics' weights get none, as the
         actors' step must not move them. With twin critics, agent i's first critic (row i).
+        A shared critic also reads each UAV's own input (``own``, (N, b, D + 2), as
+        ``own_input`` makes it), whose action part moves with the fresh action as well.
         """
-        entry, *rest = (self.critic if critic is None else critic).linears()
-        N = self.n_agents
+        net = self.critic if critic is None else critic
+        entry, *rest = net.linears()
+        N, D = self.n_agents, self.obs_dim
         agents = torch.arange(N, device=self.device)
         with torch.no_grad():
             pre = entry(stored_in, first=True, agents=N)
-            rows = N * self.obs_dim + 2 * agents[:, None] + torch.arange(2, device=self.device)
+            rows = N * D + 2 * agents[:, None] + torch.arange(2, device=self.device)
             # A shared critic's one weight, seen as every agent's (a view, no copy).
             stack = entry.weight.expand(max(N, entry.weight.shape[0]), -1, -1)
             own_rows = stack[agents[:, None], rows]  # (N, 2, H): agent i's action rows
+            if own is not None:
+                pre = pre + net.own_product(own, detached=True)
+                assert net.own_weight is not None
+                own_rows = own_rows + net.own_weight[:, D:]  # (1, 2, H): the own action's rows
         x = pre + torch.bmm(fresh - stored.transpose(0, 1), own_rows)
         for layer in rest:
             x = layer(torch.relu(x), first=True, detached=True)
@@ -466,9 +500,10 @@ class MADDPG:
             batch["action"].reshape(b, -1),
             self.critic_extra(batch, nxt=False),
         )
-        q: Tensor = self.critic(joint)[: self.n_agents, :, 0]
+        own = self.own_input(batch["obs"], batch["action"])
+        q: Tensor = self.critic(joint, own)[: self.n_agents, :, 0]
         if self.zone_q is not None:  # the whole reward's value: the two critics' sum
-            q = q + self.zone_q(joint)[..., 0]
+            q = q + self.zone_q(joint, own)[..., 0]
         return q
 
     @staticmethod

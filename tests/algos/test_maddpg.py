@@ -45,20 +45,24 @@ def test_actor_q_equals_the_critic_on_the_joint_input_with_the_own_action_replac
     copies = stored_in[None].repeat(N, 1, 1)
     start = N * learner.obs_dim
     copies[..., start : start + 2 * N] = joint.reshape(N, b, -1)
-    expected = learner.critic(copies)[..., 0]
+    # A shared critic also reads each UAV's own observation and (fresh) action.
+    own_copies = torch.cat((batch["obs"].transpose(0, 1), fresh), -1) if shared_critic else None
+    expected = learner.critic(copies, own_copies)[..., 0]
     (expected_grad,) = torch.autograd.grad(expected.sum(), fresh)
 
-    q = learner.q_with_own_action(stored_in, fresh, batch["action"])
+    own = learner.own_input(batch["obs"], batch["action"])
+    assert (own is not None) == shared_critic
+    q = learner.q_with_own_action(stored_in, fresh, batch["action"], own=own)
     (grad,) = torch.autograd.grad(q.sum(), fresh, retain_graph=True)
     torch.testing.assert_close(q, expected, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(grad, expected_grad, rtol=1e-5, atol=1e-6)
     # Agent i's Q moves with agent i's fresh action alone.
-    (own,) = torch.autograd.grad(q[0].sum(), fresh)
-    assert own[0].abs().sum() > 0
-    assert own[1:].abs().sum() == 0
+    (first_grad,) = torch.autograd.grad(q[0].sum(), fresh)
+    assert first_grad[0].abs().sum() > 0
+    assert first_grad[1:].abs().sum() == 0
 
     # The critics' weights are outside the graph: the actors' step cannot move them.
-    q = learner.q_with_own_action(stored_in, fresh, batch["action"])
+    q = learner.q_with_own_action(stored_in, fresh, batch["action"], own=own)
     params = list(learner.critic.parameters())
     assert all(g is None for g in torch.autograd.grad(q.sum(), params, allow_unused=True))
 

@@ -40,29 +40,38 @@ def test_a_shared_critic_stores_its_weights_once_and_a_bias_per_uav(algo: str) -
     for critic in (learner.critic, learner.zone_q, learner.target_critic):
         assert isinstance(critic, BatchedMLP)
         first, *rest = critic.linears()
-        assert first.weight.shape[0] == 1 and first.bias.shape[0] == 3
+        assert first.weight.shape[0] == 1
+        assert first.bias.shape[0] == 3
         assert {p.shape[0] for layer in rest for p in layer.parameters()} == {1}
+        # Each UAV's own observation and action, through one weight for all.
+        assert critic.own_weight is not None
+        assert critic.own_weight.shape == (1, learner.obs_dim + 2, 16)
     assert {p.shape[0] for p in learner.actor.parameters()} == {3}  # the actors stay per UAV
 
 
 def test_the_one_product_is_each_uavs_critic_on_the_joint_input() -> None:
-    """The joint input (b, In) through the shared first weight once, each UAV's bias added,
-    is the stacked pass over every UAV's copy of the input; the UAVs' values differ by their
-    biases alone."""
-    critic = _learner(shared_critic=True).critic
+    """The joint input (b, In) through the shared first weight once, each UAV's bias and own
+    input added, is the stacked pass over every UAV's copy of the input; UAVs with the same
+    own input differ by their biases alone."""
+    learner = _learner(shared_critic=True)
+    critic = learner.critic
     joint = torch.randn(10, critic.linears()[0].weight.shape[1])
-    q = critic(joint)
+    own = torch.randn(3, 10, learner.obs_dim + 2)
+    q = critic(joint, own)
     assert q.shape == (3, 10, 1)
-    torch.testing.assert_close(q, critic(joint.expand(3, -1, -1)), rtol=1e-6, atol=1e-6)
-    # By hand, UAV 2: its own first bias, then the shared layers.
+    torch.testing.assert_close(q, critic(joint.expand(3, -1, -1), own), rtol=1e-6, atol=1e-6)
+    # By hand, UAV 2: the joint input, its own bias and its own input, then the shared layers.
     first, hidden, last = critic.linears()
-    x = torch.relu(joint @ first.weight[0] + first.bias[2])
+    assert critic.own_weight is not None
+    x = torch.relu(joint @ first.weight[0] + first.bias[2] + own[2] @ critic.own_weight[0])
     x = torch.relu(x @ hidden.weight[0] + hidden.bias[0])
     torch.testing.assert_close(q[2], x @ last.weight[0] + last.bias[0], rtol=1e-5, atol=1e-6)
+    same_own = own[:1].expand(3, -1, -1)
+    q = critic(joint, same_own)
     assert not torch.allclose(q[0], q[1])
     with torch.no_grad():
         first.bias[1] = first.bias[0]
-    q = critic(joint)
+    q = critic(joint, same_own)
     torch.testing.assert_close(q[0], q[1], rtol=0, atol=0)
 
 
@@ -81,8 +90,9 @@ def _critic_grads(learner: MADDPG) -> list[Tensor]:
 @pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
 def test_the_shared_critic_follows_the_mean_of_the_uavs_gradients(algo: str) -> None:
     """A shared critic and separate critics that all start as copies of it (each with the
-    bias of its UAV), on the same actors and the same replay: the shared weights' gradient is
-    the mean of the separate critics' and each UAV's bias gets its own critic's, over N."""
+    bias of its UAV; the shared one's own-input weight zero, so both give the same values),
+    on the same actors and the same replay: the shared weights' gradient is the mean of the
+    separate critics' and each UAV's bias gets its own critic's, over N."""
     separate, shared = (
         _learner(algo, grad_clip=1e3, shared_critic=s, reward_mode="global+local")
         for s in (False, True)
@@ -91,13 +101,15 @@ def test_the_shared_critic_follows_the_mean_of_the_uavs_gradients(algo: str) -> 
         getattr(shared, name).load_state_dict(getattr(separate, name).state_dict())
     with torch.no_grad():
         for net in ("critic", "target_critic"):
-            for mine, one in zip(
-                getattr(separate, net).parameters(), getattr(shared, net).parameters(), strict=True
-            ):
+            shared_net = getattr(shared, net)
+            shared_net.own_weight.zero_()
+            layers = [p for layer in shared_net.linears() for p in layer.parameters()]
+            for mine, one in zip(getattr(separate, net).parameters(), layers, strict=True):
                 mine.copy_(one.expand_as(mine))
     _filled(separate, shared)
-    per_uav, one = _critic_grads(separate), _critic_grads(shared)
+    per_uav, (own, *one) = _critic_grads(separate), _critic_grads(shared)  # own: first
     assert len(per_uav) == len(one) == 6
+    assert own.abs().sum() > 0  # the own-input weight learns too
     N = separate.n_agents
     for k, (g_uavs, g_shared) in enumerate(zip(per_uav, one, strict=True)):
         assert g_shared.abs().sum() > 0
