@@ -101,14 +101,14 @@ class MaddpgConfig:
     shared_critic: bool = spec(
         False,
         "One critic network for every UAV (parameter sharing) instead of one each: it reads "
-        "the same joint observations and actions (and CMD-MADDPG's δ) for every UAV, and "
-        "only its first layer's bias is each UAV's own, which tells it whose value it gives "
-        "(as a one-hot of the UAV's index in the input would). The joint input's product "
-        "with the first layer is then computed once per batch instead of once per UAV, so an "
-        "update's work grows about linearly with the UAVs instead of with their square. "
-        "The critic learns from all the UAVs' errors, averaged; its gradient is clipped as "
-        "one network's. Applies to the zone critics too. Not with twin_critics. False: the "
-        "paper's one critic per UAV.",
+        "the same joint observations and actions (and CMD-MADDPG's δ) for every UAV, plus "
+        "that UAV's own observation and action through a weight of their own, and its first "
+        "layer's bias is each UAV's own, which tells it whose value it gives. The joint "
+        "input's product with the first layer is then computed once per batch instead of "
+        "once per UAV, so an update's time grows more slowly with the number of UAVs "
+        "(docs/benchmarks.md). The critic learns from all the UAVs' errors, averaged; its "
+        "gradient is clipped as one network's. Applies to the zone critics too. Not with "
+        "twin_critics. False: the paper's one critic per UAV.",
     )
     twin_critics: bool = spec(
         False,
