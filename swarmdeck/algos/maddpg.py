@@ -479,12 +479,12 @@ class MADDPG:
             rows = N * D + 2 * agents[:, None] + torch.arange(2, device=self.device)
             # A shared critic's one weight, seen as every agent's (a view, no copy).
             stack = entry.weight.expand(max(N, entry.weight.shape[0]), -1, -1)
-            own_rows = stack[agents[:, None], rows]  # (N, 2, H): agent i's action rows
+            action_rows = stack[agents[:, None], rows]  # (N, 2, H): agent i's action rows
             if own is not None:
                 pre = pre + net.own_product(own, detached=True)
                 assert net.own_weight is not None
-                own_rows = own_rows + net.own_weight[:, D:]  # (1, 2, H): the own action's rows
-        x = pre + torch.bmm(fresh - stored.transpose(0, 1), own_rows)
+                action_rows = action_rows + net.own_weight[:, D:]  # + the own input's (1, 2, H)
+        x = pre + torch.bmm(fresh - stored.transpose(0, 1), action_rows)
         for layer in rest:
             x = layer(torch.relu(x), first=True, detached=True)
         q: Tensor = x[..., 0]
