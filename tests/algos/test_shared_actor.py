@@ -2,12 +2,12 @@
 
 import pytest
 import torch
-from torch import Tensor
 
 from swarmdeck.algos import CONFIGS, LEARNERS
 from swarmdeck.algos.cmd_maddpg import MemoryActor
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.env import make, scenario_config
+from tests.algos.rollout import gradients_at_step
 
 
 @pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
@@ -48,18 +48,6 @@ def test_the_shared_memory_actor_is_one_policy_taken_in_turn(shared: bool) -> No
         torch.testing.assert_close(written[i], one_written)
 
 
-def _actor_grads(learner: MADDPG) -> list[Tensor]:
-    """The actor's gradients at its optimiser step of one update (the step itself skipped)."""
-    seen: list[Tensor] = []
-
-    def record(*_: object) -> None:
-        seen.extend(p.grad.clone() for p in learner.actor.parameters() if p.grad is not None)
-
-    learner.actor_opt.step = record  # type: ignore[method-assign,assignment]
-    learner.update()
-    return seen
-
-
 def test_the_shared_actor_follows_the_mean_of_the_agents_gradients() -> None:
     """A shared actor and separate actors that all start as copies of it, on the same critics
     and the same replay: the shared gradient is the mean of the separate ones."""
@@ -85,7 +73,7 @@ def test_the_shared_actor_follows_the_mean_of_the_agents_gradients() -> None:
         separate.store(obs, actions, out)
         shared.store(obs, actions, out)
         obs = out.obs
-    per_agent, one = _actor_grads(separate), _actor_grads(shared)
+    per_agent, one = gradients_at_step(separate, "actor"), gradients_at_step(shared, "actor")
     assert len(per_agent) == len(one) == 6
     for g_agents, g_shared in zip(per_agent, one, strict=True):
         assert g_shared.abs().sum() > 0

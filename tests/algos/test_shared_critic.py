@@ -4,12 +4,12 @@ from typing import Any
 
 import pytest
 import torch
-from torch import Tensor
 
 from swarmdeck.algos import CONFIGS, LEARNERS
 from swarmdeck.algos.common import BatchedMLP, clip_grad_per_agent
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.env import make, scenario_config
+from tests.algos.rollout import gradients_at_step
 
 
 def _learner(algo: str = "maddpg", seed: int = 5, **fields: Any) -> MADDPG:
@@ -75,18 +75,6 @@ def test_the_one_product_is_each_uavs_critic_on_the_joint_input() -> None:
     torch.testing.assert_close(q[0], q[1], rtol=0, atol=0)
 
 
-def _critic_grads(learner: MADDPG) -> list[Tensor]:
-    """The critic's gradients at its optimiser step of one update (the step itself skipped)."""
-    seen: list[Tensor] = []
-
-    def record(*_: object) -> None:
-        seen.extend(p.grad.clone() for p in learner.critic.parameters() if p.grad is not None)
-
-    learner.critic_opt.step = record  # type: ignore[method-assign,assignment]
-    learner.update()
-    return seen
-
-
 @pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
 def test_the_shared_critic_follows_the_mean_of_the_uavs_gradients(algo: str) -> None:
     """A shared critic and separate critics that all start as copies of it (each with the
@@ -107,7 +95,8 @@ def test_the_shared_critic_follows_the_mean_of_the_uavs_gradients(algo: str) -> 
             for mine, one in zip(getattr(separate, net).parameters(), layers, strict=True):
                 mine.copy_(one.expand_as(mine))
     _filled(separate, shared)
-    per_uav, (own, *one) = _critic_grads(separate), _critic_grads(shared)  # own: first
+    per_uav = gradients_at_step(separate, "critic")
+    own, *one = gradients_at_step(shared, "critic")  # the own-input weight comes first
     assert len(per_uav) == len(one) == 6
     assert own.abs().sum() > 0  # the own-input weight learns too
     N = separate.n_agents
