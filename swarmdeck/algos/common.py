@@ -120,11 +120,10 @@ class BatchedMLP(nn.Module):
             x = layer(torch.relu(x))
         return x
 
-    def own_product(self, own: Tensor, detached: bool = False) -> Tensor:
+    def own_product(self, own: Tensor) -> Tensor:
         """(A, b, own_in) -> (A, b, hidden): the own input's part of the first layer."""
         assert self.own_weight is not None, "this MLP has no own input (own_in=0)"
-        weight = self.own_weight.detach() if detached else self.own_weight
-        return torch.matmul(own, weight)
+        return torch.matmul(own, self.own_weight)
 
 
 def clip_grad_per_agent(module: nn.Module, max_norm: float) -> None:

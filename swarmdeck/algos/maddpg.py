@@ -105,7 +105,9 @@ class MADDPG:
         the joint input's product with the first layer is then computed once for every UAV."""
         H, shared = self.config.hidden, self.config.shared_critic
         own_in = self.obs_dim + 2 if shared else 0
-        mlp = BatchedMLP(count, [critic_in, H, H, 1], shared, shared, own_in)
+        mlp = BatchedMLP(
+            count, [critic_in, H, H, 1], shared=shared, own_first_bias=shared, own_in=own_in
+        )
         return mlp.to(self.device)
 
     def own_input(self, obs: Tensor, actions: Tensor) -> Tensor | None:
@@ -115,7 +117,7 @@ class MADDPG:
             return None
         return torch.cat((obs, actions), -1).transpose(0, 1)
 
-    def per_critic_sum(self, losses: Tensor) -> Tensor:
+    def critics_total(self, losses: Tensor) -> Tensor:
         """The critics' losses (K,) as one: their sum, each critic its own gradient; one
         shared critic's, their mean (as ``shared_actor``'s actor loss)."""
         return losses.mean() if self.config.shared_critic else losses.sum()
@@ -313,7 +315,7 @@ class MADDPG:
         # (K, b) as (critics per agent, N, b): each agent's critics against its one target.
         td = q.view(-1, N, b) - y
         squared = td.square() if weight is None else weight * td.square()  # PER: weighted
-        critic_loss = self.per_critic_sum(squared.mean(-1).reshape(-1))
+        critic_loss = self.critics_total(squared.mean(-1).reshape(-1))
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()  # type: ignore[no-untyped-call]  # (torch leaves it untyped)
         clip_grad_per_agent(self.critic, c.grad_clip)
@@ -369,7 +371,7 @@ class MADDPG:
         with self.lowered():
             td: Tensor = self.zone_q(*stored_in)[..., 0] - y
         squared = td.square() if weight is None else weight * td.square()
-        loss = self.per_critic_sum(squared.mean(-1))
+        loss = self.critics_total(squared.mean(-1))
         self.zone_q_opt.zero_grad(set_to_none=True)
         loss.backward()  # type: ignore[no-untyped-call]  # (torch leaves it untyped)
         clip_grad_per_agent(self.zone_q, c.grad_clip)
@@ -477,11 +479,12 @@ class MADDPG:
         with torch.no_grad():
             pre = entry(stored_in, first=True, agents=N)
             rows = N * D + 2 * agents[:, None] + torch.arange(2, device=self.device)
-            # A shared critic's one weight, seen as every agent's (a view, no copy).
-            stack = entry.weight.expand(max(N, entry.weight.shape[0]), -1, -1)
+            stack: Tensor = entry.weight
+            if stack.shape[0] == 1:  # a shared critic's one weight, as every agent's (a view)
+                stack = stack.expand(N, -1, -1)
             action_rows = stack[agents[:, None], rows]  # (N, 2, H): agent i's action rows
             if own is not None:
-                pre = pre + net.own_product(own, detached=True)
+                pre = pre + net.own_product(own)
                 assert net.own_weight is not None
                 action_rows = action_rows + net.own_weight[:, D:]  # + the own input's (1, 2, H)
         x = pre + torch.bmm(fresh - stored.transpose(0, 1), action_rows)
