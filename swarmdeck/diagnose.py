@@ -14,10 +14,15 @@ says how often the shield cut its moves, how far its speed command was above the
 shield let it fly, and, with ``shield_slide``, how far its turn command was from the turn
 along the path the shield let it fly (what ``shield_imitation`` teaches): the gap a policy
 must close before it can fly without the shield.
+
+It also looks at every UAV-UAV conflict (two UAVs coming into contact: what ``uav_conflicts``
+counts): whether the two held the same target, how far the nearest free target was, how long
+the contact lasted and how near in time it came to a capture by either of them, which tells
+conflicts of two UAVs converging on one target from conflicts in transit.
 """
 
 import statistics
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +30,7 @@ import torch
 from torch import Tensor
 
 from swarmdeck.algos.maddpg import MADDPG
+from swarmdeck.algos.shield_imitation import flown_turn, shield_cut
 from swarmdeck.env import make
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import UAVSwarmEnv
@@ -52,6 +58,28 @@ class Entry:
 
 
 @dataclass
+class Conflict:
+    """Two UAVs coming into contact (one of ``uav_conflicts``' count)."""
+
+    step: int
+    """The episode step after which the two were first in contact."""
+    uavs: tuple[int, int]
+    env: int
+    same_target: bool
+    """The two held the same target when the step began (with more UAVs than targets some
+    must)."""
+    target_distance: float
+    """From the pair's midpoint to the nearest target still free, at the onset (nan: none
+    left)."""
+    steps_in_contact: int = 0
+    """Steps the two stayed in contact from the onset on (until they parted or the episode
+    ended)."""
+    capture_gap: int | None = None
+    """Steps between the onset and the nearest capture (before or after) by either of the two
+    in the episode; None if neither captured."""
+
+
+@dataclass
 class Played:
     """What ``play`` saw, step-major: T steps, B environments, N UAVs."""
 
@@ -69,6 +97,10 @@ class Played:
     ``moved`` (it moved at all), ``speed`` (its speed command), ``flown`` (the command of the
     speed flown), ``turn`` (its turn command) and ``flown_turn`` (the turn along the move
     flown)."""
+    conflicts: list[Conflict] = field(default_factory=list)
+    episode_conflicts: Tensor | None = None
+    """(B,) the environment's own ``uav_conflicts`` of each episode, to check the conflicts
+    against."""
 
 
 def discounted_returns(reward: Tensor, live: Tensor, gamma: float) -> Tensor:
@@ -91,13 +123,20 @@ def play(learner: MADDPG, env: UAVSwarmEnv) -> Played:
     learner.begin(B)
     obs = env.obs
     inside_before = torch.zeros(N, K, B, dtype=torch.bool, device=env.device)
+    pairs_before = torch.zeros(N, N, B, dtype=torch.bool, device=env.device)
+    upper = torch.ones(N, N, dtype=torch.bool, device=env.device).triu(1)[..., None]
     running = torch.ones(B, dtype=torch.bool, device=env.device)
     episode_tec = torch.zeros(B, device=env.device)
+    episode_conflicts = torch.zeros(B, device=env.device)
     entries: list[Entry] = []
     ongoing: dict[tuple[int, int, int], Entry] = {}
+    conflicts: list[Conflict] = []
+    touching: dict[tuple[int, int, int], Conflict] = {}
+    captures: dict[tuple[int, int], list[int]] = {}  # (uav, env): the steps it captured at
     qs, rewards, lives = [], [], []
     shield: dict[str, list[Tensor]] = {}
     for step in range(env.config.max_steps):
+        held = env.state["assignment"].clone()  # (N, B) the targets flown to at this step
         actions = learner.act(obs)
         out = env.step(actions)
         batch = learner.transition(obs, actions, out)  # what the replay would store
@@ -115,28 +154,56 @@ def play(learner: MADDPG, env: UAVSwarmEnv) -> Played:
             else:
                 del ongoing[key]
         for uav, zone, b in (inside & ~inside_before).nonzero().tolist():
-            entry = Entry(step, uav, b, _nearest_free_target(s, uav, b), steps_inside=1)
+            distance = _nearest_free_target(s, b, s["uav_pos"][:, uav, b])
+            entry = Entry(step, uav, b, distance, steps_inside=1)
             entries.append(entry)
             ongoing[(uav, zone, b)] = entry
         inside_before = inside
+        pairs = s["in_contact"][:, K:, :] & upper & running[None, None, :]
+        for key in list(touching):
+            if pairs[key]:
+                touching[key].steps_in_contact += 1
+            else:
+                del touching[key]
+        for i, j, b in (pairs & ~pairs_before).nonzero().tolist():
+            middle = (s["uav_pos"][:, i, b] + s["uav_pos"][:, j, b]) / 2
+            same = bool(held[i, b] == held[j, b])
+            conflict = Conflict(step, (i, j), b, same, _nearest_free_target(s, b, middle), 1)
+            conflicts.append(conflict)
+            touching[(i, j, b)] = conflict
+        pairs_before = pairs
+        for b, uav in ((out.reward_terms["capture"] > 0) & running[:, None]).nonzero().tolist():
+            captures.setdefault((uav, b), []).append(step)
         ended = out.done & running
         if out.episode is not None and bool(ended.any()):
             episode_tec[ended] = out.episode["tec"][ended]
+            episode_conflicts[ended] = out.episode["uav_conflicts"][ended]
         running &= ~out.done
         obs = out.obs
         if not bool(running.any()):
             break
+    for conflict in conflicts:
+        steps = [t for uav in conflict.uavs for t in captures.get((uav, conflict.env), [])]
+        if steps:
+            conflict.capture_gap = min(abs(t - conflict.step) for t in steps)
     stacked = {name: torch.stack(rows) for name, rows in shield.items()} if shield else None
     return Played(
-        entries, torch.stack(qs), torch.stack(rewards), torch.stack(lives), episode_tec, stacked
+        entries,
+        torch.stack(qs),
+        torch.stack(rewards),
+        torch.stack(lives),
+        episode_tec,
+        stacked,
+        conflicts,
+        episode_conflicts,
     )
 
 
 def _shield_step(learner: MADDPG, batch: dict[str, Tensor]) -> dict[str, Tensor]:
     """One step's (B, N) rows of ``Played.shield``, from the transition the replay would
     store (the action in it is the policy's own: nothing explores here)."""
-    flown, cut = learner.shield_cut(batch)
-    turn, moved = learner.flown_turn(batch)
+    flown, cut = shield_cut(learner.env_config, batch)
+    turn, moved = flown_turn(learner.env_config, batch)
     action = batch["action"]
     return {
         "cut": cut,
@@ -148,11 +215,12 @@ def _shield_step(learner: MADDPG, batch: dict[str, Tensor]) -> dict[str, Tensor]
     }
 
 
-def _nearest_free_target(state: dict[str, Tensor], uav: int, b: int) -> float:
+def _nearest_free_target(state: dict[str, Tensor], b: int, point: Tensor) -> float:
+    """From ``point`` (2,) in environment ``b`` to its nearest target still free (nan: none)."""
     alive = state["target_alive"][:, b]
     if not bool(alive.any()):
         return float("nan")
-    offsets = state["target_pos"][:, :, b] - state["uav_pos"][:, uav, b, None]
+    offsets = state["target_pos"][:, :, b] - point[:, None]
     return float(offsets.norm(dim=0)[alive].min())
 
 
@@ -203,9 +271,36 @@ def diagnose(checkpoint: Path, episodes: int, seed: int = 777) -> dict[str, Any]
             **_inside(played, bias, returns, learner.config.gamma),
         },
     }
+    report["conflicts"] = _conflict_report(played, episodes)
     if played.shield is not None:
         report["shield"] = _shield_report(played.shield, played.live, learner.env_config)
     return report
+
+
+#: A conflict this many steps or fewer from a capture by one of its two UAVs is "at a capture".
+NEAR_CAPTURE = 3
+
+
+def _conflict_report(played: Played, episodes: int) -> dict[str, Any]:
+    """The UAV-UAV conflicts: how many, and what share of them were between two UAVs holding
+    the same target or came within ``NEAR_CAPTURE`` steps of a capture by one of the two."""
+    conflicts = played.conflicts
+    count = max(len(conflicts), 1)
+    gaps = [c.capture_gap for c in conflicts if c.capture_gap is not None]
+    assert played.episode_conflicts is not None
+    return {
+        "count": len(conflicts),
+        "per_episode": len(conflicts) / episodes,
+        "env_per_episode": float(played.episode_conflicts.mean()),
+        "same_target_share": sum(c.same_target for c in conflicts) / count,
+        "near_capture_share": sum(g <= NEAR_CAPTURE for g in gaps) / count,
+        "steps_in_contact": _median_and_mean([c.steps_in_contact for c in conflicts]),
+        "target_distance": _median_and_mean(
+            [c.target_distance for c in conflicts if c.target_distance == c.target_distance]
+        ),
+        "capture_gap": _median_and_mean([float(g) for g in gaps]),
+        "onset_step": _median_and_mean([c.step for c in conflicts]),
+    }
 
 
 def _shield_report(shield: dict[str, Tensor], live: Tensor, config: EnvConfig) -> dict[str, Any]:
@@ -304,6 +399,17 @@ def describe(report: dict[str, Any]) -> str:
             f"(G {figure(critic['return_inside'][key])}; one-step error Q - (r + gamma Q') "
             f"{figure(critic['td_error_inside'][key])})"
         )
+    conflicts = report["conflicts"]
+    lines += [
+        f"  UAV-UAV conflicts: {conflicts['count']} ({conflicts['per_episode']:.3f} an episode); "
+        f"{conflicts['same_target_share']:.0%} between two UAVs holding the same target, "
+        f"{conflicts['near_capture_share']:.0%} within {NEAR_CAPTURE} steps of a capture by "
+        "one of the two",
+        f"    steps in contact: {figure(conflicts['steps_in_contact'], 1)}; episode step of the "
+        f"onset: {figure(conflicts['onset_step'], 0)}",
+        f"    nearest free target from the pair: {figure(conflicts['target_distance'])}; steps "
+        f"to the nearest capture by one of the two: {figure(conflicts['capture_gap'], 1)}",
+    ]
     shield = report.get("shield")
     if shield is not None:
         lines += [

@@ -15,6 +15,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from swarmdeck.algos import shield_imitation
 from swarmdeck.algos.augment import SymmetryAugment
 from swarmdeck.algos.common import (
     BatchedMLP,
@@ -27,7 +28,7 @@ from swarmdeck.algos.configs import MaddpgConfig
 from swarmdeck.algos.replay import ReplayBuffer, SuccessorStore
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import StepOutput
-from swarmdeck.env.dynamics import obs_dim, obs_layout, weighted_reward
+from swarmdeck.env.dynamics import obs_dim, weighted_reward
 
 
 def zone_terms(terms: dict[str, Tensor]) -> Tensor:
@@ -43,17 +44,7 @@ class MADDPG:
     config: MaddpgConfig
 
     def __init__(self, config: MaddpgConfig, env_config: EnvConfig, seed: int = 0) -> None:
-        if config.shield_imitation > 0 and not env_config.threat_shield:
-            raise ValueError(
-                "shield_imitation: learns from the moves the threat shield cuts; train with "
-                "the environment's threat_shield=true (or set shield_imitation=0)"
-            )
-        if "turn" in config.shield_imitation_of and not env_config.shield_slide:
-            raise ValueError(
-                f"shield_imitation_of: {config.shield_imitation_of!r} learns the turn of the "
-                "moves the sliding shield redirects; train with the environment's "
-                "shield_slide=true"
-            )
+        shield_imitation.check_config(config, env_config)
         self.config = config
         self.env_config = env_config
         self.device = torch.device(config.device)
@@ -398,7 +389,9 @@ class MADDPG:
             weight = c.shield_imitation
             if c.shield_imitation_ramp:
                 weight *= self.zone_penalty_scale
-            per_agent = per_agent + weight * self.shield_excess(fresh, batch)
+            per_agent = per_agent + weight * shield_imitation.shield_excess(
+                self.env_config, c.shield_imitation_of, fresh, batch
+            )
         # Separate actors: each its own loss. One shared actor: the agents' mean gradient.
         actor_loss = per_agent.mean() if c.shared_actor else per_agent.sum()
         self.actor_opt.zero_grad(set_to_none=True)
@@ -406,51 +399,6 @@ class MADDPG:
         clip_grad_per_agent(self.actor, c.grad_clip)
         self.actor_opt.step()
         return per_agent.mean().item()
-
-    def shield_excess(self, fresh: Tensor, batch: dict[str, Tensor]) -> Tensor:
-        """(N,) ``shield_imitation``'s loss per agent, over the batch, on the transitions whose
-        stored move the threat shield cut (zero on the others): as ``shield_imitation_of``
-        says, the squared excess of each fresh speed command (``fresh`` (N, b, 2)) over the
-        command of the speed flown, and/or the squared gap of the fresh turn command to the
-        turn of the move flown, on those cut moves whose UAV moved.
-
-        The environment flies speed (command + 1) / 2 * max and observes the speed it flew,
-        so a cut shows as a flown command below the stored one; uncut moves agree to float
-        rounding."""
-        flown, cut = self.shield_cut(batch)
-        teach = self.config.shield_imitation_of
-        terms = []  # (N, b) each
-        if "speed" in teach:
-            terms.append(torch.relu(fresh[..., 0] - flown.T) * cut.T.to(fresh.dtype))
-        if "turn" in teach:
-            turn, moved = self.flown_turn(batch)
-            terms.append((fresh[..., 1] - turn.T) * (cut & moved).T.to(fresh.dtype))
-        return torch.stack(terms).square().sum(0).mean(1)
-
-    def shield_cut(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
-        """(b, N) the speed command of the speed each UAV flew (from the next observation's own
-        speed), and (b, N) where it is below the stored command: where the shield cut the
-        move."""
-        column = obs_layout(self.env_config)["own_speed"].start
-        flown = 2.0 * batch["next_obs"][..., column] - 1.0
-        return flown, flown < batch["action"][..., 0] - 1e-4
-
-    def flown_turn(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
-        """(b, N) the turn command that would have pointed each UAV's heading along the move
-        it flew (from its own position and heading at t to its position at t+1, as observed;
-        the turn rate bounds it to [-1, 1]), and (b, N) where it moved at all (a stopped move
-        has no direction). On a move nothing redirected it is the stored turn command: the
-        environment turns first and then flies along the new heading."""
-        layout = obs_layout(self.env_config)
-        pos, heading = layout["own_pos"], layout["own_heading"]
-        step = batch["next_obs"][..., pos] - batch["obs"][..., pos]  # (b, N, 2), scaled
-        cos, sin = batch["obs"][..., heading].unbind(-1)
-        # The move's angle in the UAV's heading frame at t: atan2(cross, dot).
-        ahead = step[..., 0] * cos + step[..., 1] * sin
-        left = step[..., 1] * cos - step[..., 0] * sin
-        turn = torch.atan2(left, ahead) / self.env_config.uav_max_turn_rate
-        moved = step.square().sum(-1) > 1e-10
-        return turn.clamp(-1.0, 1.0), moved
 
     def q_with_own_action(
         self,

@@ -16,8 +16,10 @@ from swarmdeck.cli import main
 from swarmdeck.diagnose import (
     INSIDE,
     LAGS,
+    NEAR_CAPTURE,
     Entry,
     Played,
+    _conflict_report,
     _inside,
     _shield_report,
     discounted_returns,
@@ -103,6 +105,45 @@ def test_play_finds_each_entry_where_the_environment_counts_one() -> None:
     assert played.episode_tec.tolist() == [1.0, 0.0]  # the environment's own count
     assert played.q.shape == played.reward.shape == (40, 2, 3)
     assert bool(played.live.all())  # both episodes ran to the step limit
+
+
+def test_play_finds_each_conflict_where_the_environment_counts_one() -> None:
+    # UAVs 0 and 1 fly head on along y = 0 from x = -0.3 and 0.3, closing 0.04 a step: in
+    # contact (closer than 2 * 0.05) after their 13th step (step 12) for 5 steps, while they
+    # pass. In env 0 UAV 0 first captures target 0 at x = -0.05 (capture radius 0.12) after
+    # its 7th step (step 6); in env 1 that target lies off every path and nothing is captured.
+    fields: dict[str, Any] = {
+        "n_threats": 0,
+        "max_steps": 40,
+        "target_max_speed": 0.0,
+        "target_min_speed": 0.0,
+    }
+    env = make("3a2o", n_envs=2, seed=0, auto_reset=False, **fields)
+    uavs = [[-0.3, 0.0], [0.3, 0.0], [-0.9, -0.5]]
+    targets = [[0.9, 0.9], [0.9, -0.9], [-0.9, 0.9]]
+    env.place(
+        uav_pos=torch.tensor([uavs, uavs]),
+        uav_heading=torch.tensor([[0.0, math.pi, 0.0]] * 2),
+        target_pos=torch.tensor([[[-0.05, 0.0], *targets[1:]], targets]),
+    )
+    learner = FlyStraight(CONFIGS["maddpg"](hidden=8, buffer_size=1000), env.config)
+    played = play(learner, env)
+    assert [(c.env, c.uavs, c.step) for c in played.conflicts] == [(0, (0, 1), 12), (1, (0, 1), 12)]
+    assert [c.steps_in_contact for c in played.conflicts] == [5, 5]
+    assert played.episode_conflicts is not None
+    assert played.episode_conflicts.tolist() == [1.0, 1.0]  # the environment's own count
+    captured, missed = played.conflicts
+    assert captured.capture_gap == 12 - 6
+    assert missed.capture_gap is None
+    assert not missed.same_target  # UAV i starts on target i mod 3
+    # The pair meets at x = 0: env 1's nearest free target is (0.9, 0.9) or (-0.9, 0.9).
+    assert missed.target_distance == pytest.approx(math.hypot(0.9, 0.9), abs=1e-4)
+    report = _conflict_report(played, episodes=2)
+    assert report["count"] == 2
+    assert report["per_episode"] == report["env_per_episode"] == 1.0
+    assert report["near_capture_share"] == 0.0  # 6 steps from the capture: not "at" it
+    assert NEAR_CAPTURE < 6
+    assert report["capture_gap"]["n"] == 1
 
 
 @pytest.mark.parametrize("slide", [True, False])
@@ -199,8 +240,13 @@ def test_the_command_line_reports_entries_and_the_critics_bias(
     if report["entries"] > 0:
         assert report["steps_inside"]["mean"] >= 1
     assert "shield" not in report  # trained without the shield
+    conflicts = report["conflicts"]
+    assert conflicts["per_episode"] == pytest.approx(conflicts["env_per_episode"])
+    assert 0.0 <= conflicts["same_target_share"] <= 1.0
     assert main(argv[:-1]) == 0  # and as text
-    assert "zone entries in 64 episodes" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "zone entries in 64 episodes" in text
+    assert "UAV-UAV conflicts:" in text
 
 
 def test_a_shield_trained_policy_is_played_with_its_shield_and_its_gap_reported(

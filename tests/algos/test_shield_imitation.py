@@ -1,6 +1,5 @@
 """``shield_imitation``: an actor loss that teaches the actors the threat shield's cuts."""
 
-import dataclasses
 import re
 from pathlib import Path
 from typing import Any
@@ -10,6 +9,7 @@ import torch
 
 from swarmdeck.algos import CONFIGS, LEARNERS
 from swarmdeck.algos.maddpg import MADDPG
+from swarmdeck.algos.shield_imitation import flown_turn, shield_cut, shield_excess
 from swarmdeck.env import scenario_config
 from swarmdeck.env.core import UAVSwarmEnv
 from swarmdeck.env.dynamics import obs_layout
@@ -56,9 +56,13 @@ def test_the_loss_counts_only_cut_moves_and_only_the_speed_above_the_flown() -> 
     batch = {"next_obs": next_obs, "action": action}
     fresh = torch.zeros(N, 3, 2)
     fresh[..., 0] = torch.tensor([0.5, 1.0, -1.0])  # 1.0 above the flown -0.5; uncut; at it
-    assert agent.shield_excess(fresh, batch).tolist() == pytest.approx([1.0 / 3] * N)
+    assert shield_excess(
+        agent.env_config, agent.config.shield_imitation_of, fresh, batch
+    ).tolist() == pytest.approx([1.0 / 3] * N)
     fresh[..., 0] = torch.tensor([-0.7, 1.0, -1.0])  # below what was flown: nothing to pay
-    assert agent.shield_excess(fresh, batch).tolist() == pytest.approx([0.0] * N)
+    assert shield_excess(
+        agent.env_config, agent.config.shield_imitation_of, fresh, batch
+    ).tolist() == pytest.approx([0.0] * N)
 
 
 @pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
@@ -73,7 +77,11 @@ def test_imitation_lowers_the_actors_speed_where_the_shield_cut(algo: str) -> No
         batch = stored(agent)
         with torch.no_grad():
             fresh = torch.tanh(agent.actor_logits(agent.actor, batch, nxt=False))
-        excess[weight] = agent.shield_excess(fresh, batch).mean().item()
+        excess[weight] = (
+            shield_excess(agent.env_config, agent.config.shield_imitation_of, fresh, batch)
+            .mean()
+            .item()
+        )
     assert excess[0.0] > 1e-3  # unimitated, the actors still propose moves the shield cuts
     assert excess[50.0] < 0.1 * excess[0.0]
 
@@ -140,9 +148,9 @@ def test_the_flown_turn_is_the_command_where_nothing_redirected_the_move_and_els
     agent = sliding()
     fill(agent, steps=40)
     batch = stored(agent)
-    turn, moved = agent.flown_turn(batch)
+    turn, moved = flown_turn(agent.env_config, batch)
     layout = obs_layout(agent.env_config)
-    _, cut = agent.shield_cut(batch)
+    _, cut = shield_cut(agent.env_config, batch)
     limit = agent.env_config.arena_half_size - agent.env_config.uav_radius  # scale 1
     after = batch["next_obs"][..., layout["own_pos"]]
     walled = (after.abs() >= limit - 1e-6).any(-1)
@@ -173,8 +181,8 @@ def test_turn_imitation_brings_the_actors_turn_to_the_path_the_shield_let_fly(al
         for _ in range(150):
             agent.update()
         batch = stored(agent)
-        target, moved = agent.flown_turn(batch)
-        _, cut = agent.shield_cut(batch)
+        target, moved = flown_turn(agent.env_config, batch)
+        _, cut = shield_cut(agent.env_config, batch)
         with torch.no_grad():
             fresh = torch.tanh(agent.actor_logits(agent.actor, batch, nxt=False))
         gap = (fresh[..., 1].T - target)[cut & moved]
@@ -190,8 +198,7 @@ def test_the_speed_and_the_turn_terms_add_up_to_both() -> None:
         fresh = torch.tanh(agent.actor_logits(agent.actor, batch, nxt=False))
     terms = {}
     for of in ("speed", "turn", "speed+turn"):
-        agent.config = dataclasses.replace(agent.config, shield_imitation_of=of)
-        terms[of] = agent.shield_excess(fresh, batch)
+        terms[of] = shield_excess(agent.env_config, of, fresh, batch)
     assert (terms["speed"] > 0).all()
     assert (terms["turn"] > 0).all()
     torch.testing.assert_close(terms["speed+turn"], terms["speed"] + terms["turn"])
