@@ -92,6 +92,18 @@ def metrics_page() -> str:
         "|---|---|",
     ]
     lines += [f"| `{name}` | {text} |" for name, text in METRICS.items()]
+    lines += [
+        "\n## Means and intervals\n",
+        "`swarmdeck eval` gives each metric's mean over the evaluated episodes with its 95 %",
+        "interval; a report or `swarmdeck summary` gives the mean over seeds of the per-seed",
+        "means with its 95 % interval over seeds. Both are `swarmdeck.evaluate.interval`: the",
+        "mean ± t · s / √n, with s the sample standard deviation of the n values and t",
+        "Student's t quantile t₀.₉₇₅ with n − 1 degrees of freedom (12.706 for two seeds, 2.776",
+        "for five, 1.972 for 200 episodes; the dashboard's seed bands use the same table). One",
+        "value has no interval. A report calls one method clearly above another only where",
+        "these intervals do not overlap. Reports written before 2026-12-20 (the twenty-first",
+        "session) used the normal quantile 1.96 and were written again with t.",
+    ]
     return "\n".join(lines) + "\n"
 
 

@@ -27,12 +27,43 @@ HEADLINE = ("capture_rate", "tec", "uav_conflicts", "efficiency", "reward")
 Policy = Callable[[UAVSwarmEnv], Tensor]
 
 
+#: Student's t quantiles t_0.975(df) for df = 1..30: the half-width of a two-sided 95 %
+#: interval in standard errors (the dashboard's seed bands use the same table).
+T975 = (
+    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
+    2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+)  # fmt: skip
+Z975 = 1.959963984540054  # the normal quantile: t_0.975 as df grows
+
+
+def t975(df: int) -> float:
+    """t_0.975 with ``df`` degrees of freedom: the table to 30, then the Cornish-Fisher
+    expansion about the normal quantile (off by under 1e-5 there)."""
+    if df < 1:
+        raise ValueError(f"df: expected integer >= 1, got {df}")
+    if df <= len(T975):
+        return T975[df - 1]
+    z = Z975
+    return (
+        z
+        + (z**3 + z) / (4 * df)
+        + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
+        + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3)
+    )
+
+
 def interval(values: list[float]) -> dict[str, float]:
-    """Mean and the half-width of its normal-approximation 95 % interval."""
+    """Mean and the half-width of its 95 % interval: Student's t with n - 1 degrees of
+    freedom times the standard error, the values taken as independent draws (0 for one
+    value). Over a handful of seeds this is what the data allow; the normal quantile 1.96
+    would claim 6.5 times too narrow an interval for two seeds and 1.4 times for five."""
     n = len(values)
     mean = sum(values) / n
-    var = sum((v - mean) ** 2 for v in values) / (n - 1) if n > 1 else 0.0
-    return {"mean": mean, "ci95": 1.96 * math.sqrt(var / n), "n": n}
+    if n < 2:
+        return {"mean": mean, "ci95": 0.0, "n": n}
+    var = sum((v - mean) ** 2 for v in values) / (n - 1)
+    return {"mean": mean, "ci95": t975(n - 1) * math.sqrt(var / n), "n": n}
 
 
 def format_interval(figure: dict[str, float], digits: int = 3) -> str:

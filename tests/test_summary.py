@@ -66,9 +66,9 @@ def test_one_row_per_method_and_settings_across_reports(tmp_path: Path) -> None:
     assert cli(["summary", "--data", str(data), "--report", str(page)]) == 0
     text = page.read_text()
     rows = _rows(text)
-    assert rows["3a2o", "cmd-maddpg", "defaults"][:3] == ["2", "0.300 ± 0.196", "0.500 ± 0.000"]
+    assert rows["3a2o", "cmd-maddpg", "defaults"][:3] == ["2", "0.300 ± 1.271", "0.500 ± 0.000"]
     ego_row = rows["3a2o", "cmd-maddpg", "`threat_ego_features=true`"]
-    assert ego_row[:2] == ["2", "0.800 ± 0.196"]  # seed 1's later record (0.7), not 0.9
+    assert ego_row[:2] == ["2", "0.800 ± 1.271"]  # seed 1's later record (0.7), not 0.9
     assert "[results-ego](results-ego.md)" in ego_row[-1]
     assert "[results-ego-again](results-ego-again.md)" in ego_row[-1]
     assert rows["5a5o", "maddpg", "defaults"][:2] == ["1", "0.050"]  # one seed: no interval
@@ -123,11 +123,11 @@ def test_the_planner_has_a_row_per_environment_setting_from_every_report(
     assert cli(["summary", "--data", str(data), "--report", str(page)]) == 0
     text = page.read_text()
     rows = _rows(text)
-    assert rows["5a5o", incomplete, "defaults"][:2] == ["2", "0.950 ± 0.098"]
+    assert rows["5a5o", incomplete, "defaults"][:2] == ["2", "0.950 ± 0.635"]
     assert rows["5a5o", incomplete, "defaults"][-2] == "—"  # it trains nothing
     assert rows["5a5o", full, "defaults"][:2] == ["1", "1.000"]  # the stale seed 1 left out
     ego_row = rows["5a5o", incomplete, "`threat_ego_features=true`"]
-    assert ego_row[:2] == ["2", "0.700 ± 0.196"]
+    assert ego_row[:2] == ["2", "0.700 ± 1.271"]
     assert "[results-ego-lr](results-ego-lr.md)" in ego_row[-1]
     assert "Left out: 1 record(s)" in text
     assert "classical-full/seed1.json" in text

@@ -26,6 +26,7 @@ from swarmdeck.diagnose import (
     play,
 )
 from swarmdeck.env import make
+from swarmdeck.env.core import UAVSwarmEnv
 
 
 def test_discounted_returns_stay_within_each_episode() -> None:
@@ -75,18 +76,20 @@ class FlyStraight(MADDPG):
         return actions
 
 
+def two_still_worlds(n_threats: int) -> UAVSwarmEnv:
+    """Two 3a2o environments of 40 steps with standing targets, to place things in."""
+    still: dict[str, Any] = {"target_max_speed": 0.0, "target_min_speed": 0.0}
+    return make(
+        "3a2o", n_envs=2, seed=0, auto_reset=False, n_threats=n_threats, max_steps=40, **still
+    )
+
+
 def test_play_finds_each_entry_where_the_environment_counts_one() -> None:
     # Two environments. In env 0 UAV 0 flies east through a zone centred on its path; in env 1
     # the zone lies off every UAV's path. The contact radius is 0.09 + 0.05 = 0.14, so UAV 0,
     # starting at x = -0.3 with 0.02 per step, is inside from x > -0.14: after its 9th step
     # (step 8), for 13-14 steps.
-    fields: dict[str, Any] = {
-        "n_threats": 1,
-        "max_steps": 40,
-        "target_max_speed": 0.0,
-        "target_min_speed": 0.0,
-    }
-    env = make("3a2o", n_envs=2, seed=0, auto_reset=False, **fields)
+    env = two_still_worlds(n_threats=1)
     uavs = [[-0.3, 0.0], [-0.9, 0.5], [-0.9, -0.5]]
     targets = [[0.9, 0.9], [0.9, -0.9], [0.9, 0.0]]
     env.place(
@@ -112,13 +115,7 @@ def test_play_finds_each_conflict_where_the_environment_counts_one() -> None:
     # contact (closer than 2 * 0.05) after their 13th step (step 12) for 5 steps, while they
     # pass. In env 0 UAV 0 first captures target 0 at x = -0.05 (capture radius 0.12) after
     # its 7th step (step 6); in env 1 that target lies off every path and nothing is captured.
-    fields: dict[str, Any] = {
-        "n_threats": 0,
-        "max_steps": 40,
-        "target_max_speed": 0.0,
-        "target_min_speed": 0.0,
-    }
-    env = make("3a2o", n_envs=2, seed=0, auto_reset=False, **fields)
+    env = two_still_worlds(n_threats=0)
     uavs = [[-0.3, 0.0], [0.3, 0.0], [-0.9, -0.5]]
     targets = [[0.9, 0.9], [0.9, -0.9], [-0.9, 0.9]]
     env.place(
