@@ -271,7 +271,7 @@ def diagnose(checkpoint: Path, episodes: int, seed: int = 777) -> dict[str, Any]
             **_inside(played, bias, returns, learner.config.gamma),
         },
     }
-    report["conflicts"] = _conflict_report(played, episodes)
+    report["conflicts"] = _conflict_report(played, episodes, bias)
     if played.shield is not None:
         report["shield"] = _shield_report(played.shield, played.live, learner.env_config)
     return report
@@ -281,9 +281,10 @@ def diagnose(checkpoint: Path, episodes: int, seed: int = 777) -> dict[str, Any]
 NEAR_CAPTURE = 3
 
 
-def _conflict_report(played: Played, episodes: int) -> dict[str, Any]:
-    """The UAV-UAV conflicts: how many, and what share of them were between two UAVs holding
-    the same target or came within ``NEAR_CAPTURE`` steps of a capture by one of the two."""
+def _conflict_report(played: Played, episodes: int, bias: Tensor) -> dict[str, Any]:
+    """The UAV-UAV conflicts: how many, what share of them were between two UAVs holding
+    the same target or came within ``NEAR_CAPTURE`` steps of a capture by one of the two, and
+    both UAVs' critic Q - G (``bias`` (T, B, N)) at ``LAGS`` steps before the onset."""
     conflicts = played.conflicts
     count = max(len(conflicts), 1)
     gaps = [c.capture_gap for c in conflicts if c.capture_gap is not None]
@@ -300,6 +301,17 @@ def _conflict_report(played: Played, episodes: int) -> dict[str, Any]:
         ),
         "capture_gap": _median_and_mean([float(g) for g in gaps]),
         "onset_step": _median_and_mean([c.step for c in conflicts]),
+        "q_minus_return": {
+            f"{lag}_before": _median_and_mean(
+                [
+                    float(bias[c.step - lag, c.env, u])
+                    for c in conflicts
+                    if c.step >= lag
+                    for u in c.uavs
+                ]
+            )
+            for lag in LAGS
+        },
     }
 
 
@@ -410,6 +422,9 @@ def describe(report: dict[str, Any]) -> str:
         f"    nearest free target from the pair: {figure(conflicts['target_distance'])}; steps "
         f"to the nearest capture by one of the two: {figure(conflicts['capture_gap'], 1)}",
     ]
+    for lag in LAGS:
+        bias = conflicts["q_minus_return"][f"{lag}_before"]
+        lines.append(f"    {lag:2d} steps before a conflict, either UAV's Q - G: {figure(bias)}")
     shield = report.get("shield")
     if shield is not None:
         lines += [

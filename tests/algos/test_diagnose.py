@@ -135,12 +135,22 @@ def test_play_finds_each_conflict_where_the_environment_counts_one() -> None:
     assert not missed.same_target  # UAV i starts on target i mod 3
     # The pair meets at x = 0: env 1's nearest free target is (0.9, 0.9) or (-0.9, 0.9).
     assert missed.target_distance == pytest.approx(math.hypot(0.9, 0.9), abs=1e-4)
-    report = _conflict_report(played, episodes=2)
+    # A stand-in for Q - G that names its cell: 100 t + u + 10,000 b at row t, UAV u, env b.
+    t = torch.arange(played.q.shape[0], dtype=torch.float32)[:, None, None]
+    bias = 100 * t + torch.arange(3.0) + 10_000 * torch.arange(2.0)[:, None]
+    report = _conflict_report(played, episodes=2, bias=bias)
     assert report["count"] == 2
     assert report["per_episode"] == report["env_per_episode"] == 1.0
     assert report["near_capture_share"] == 0.0  # 6 steps from the capture: not "at" it
     assert NEAR_CAPTURE < 6
     assert report["capture_gap"]["n"] == 1
+    # 5 steps before the onset at step 12: row 7 of UAVs 0 and 1 in both envs.
+    before = report["q_minus_return"]["5_before"]
+    assert before["n"] == 4
+    assert before["mean"] == pytest.approx((700 + 701 + 10_700 + 10_701) / 4)
+    assert before["median"] == pytest.approx((701 + 10_700) / 2)
+    twelve = report["q_minus_return"]["12_before"]  # row 0: the first observation
+    assert twelve["mean"] == pytest.approx((0 + 1 + 10_000 + 10_001) / 4)
 
 
 @pytest.mark.parametrize("slide", [True, False])
@@ -240,10 +250,12 @@ def test_the_command_line_reports_entries_and_the_critics_bias(
     conflicts = report["conflicts"]
     assert conflicts["per_episode"] == pytest.approx(conflicts["env_per_episode"])
     assert 0.0 <= conflicts["same_target_share"] <= 1.0
+    assert set(conflicts["q_minus_return"]) == {f"{lag}_before" for lag in LAGS}
     assert main(argv[:-1]) == 0  # and as text
     text = capsys.readouterr().out
     assert "zone entries in 64 episodes" in text
     assert "UAV-UAV conflicts:" in text
+    assert "steps before a conflict, either UAV's Q - G" in text
 
 
 def test_a_shield_trained_policy_is_played_with_its_shield_and_its_gap_reported(
