@@ -18,7 +18,8 @@ must close before it can fly without the shield.
 It also looks at every UAV-UAV conflict (two UAVs coming into contact: what ``uav_conflicts``
 counts): whether the two held the same target, how far the nearest free target was, how long
 the contact lasted and how near in time it came to a capture by either of them, which tells
-conflicts of two UAVs converging on one target from conflicts in transit.
+conflicts of two UAVs converging on one target from conflicts in transit, and both UAVs'
+critic Q - G before it: whether the critic foresees what the contact costs.
 """
 
 import statistics
