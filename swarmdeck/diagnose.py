@@ -25,7 +25,7 @@ critic Q - G before it: whether the critic foresees what the contact costs.
 import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import torch
 from torch import Tensor
@@ -36,6 +36,8 @@ from swarmdeck.env import make
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import UAVSwarmEnv
 from swarmdeck.evaluate import interval, load_learner
+
+_Event = TypeVar("_Event")
 
 #: Steps before an entry at which the critic's Q is set against the realized return.
 LAGS = (1, 3, 5, 8, 12)
@@ -149,11 +151,8 @@ def play(learner: MADDPG, env: UAVSwarmEnv) -> Played:
         s = env.state  # each step makes a new state dict
         lives.append(running.clone())
         inside = s["in_contact"][:, :K, :] & running[None, None, :]
-        for key in list(ongoing):
-            if inside[key]:
-                ongoing[key].steps_inside += 1
-            else:
-                del ongoing[key]
+        for entry in _still_on(ongoing, inside):
+            entry.steps_inside += 1
         for uav, zone, b in (inside & ~inside_before).nonzero().tolist():
             distance = _nearest_free_target(s, b, s["uav_pos"][:, uav, b])
             entry = Entry(step, uav, b, distance, steps_inside=1)
@@ -161,11 +160,8 @@ def play(learner: MADDPG, env: UAVSwarmEnv) -> Played:
             ongoing[(uav, zone, b)] = entry
         inside_before = inside
         pairs = s["in_contact"][:, K:, :] & upper & running[None, None, :]
-        for key in list(touching):
-            if pairs[key]:
-                touching[key].steps_in_contact += 1
-            else:
-                del touching[key]
+        for conflict in _still_on(touching, pairs):
+            conflict.steps_in_contact += 1
         for i, j, b in (pairs & ~pairs_before).nonzero().tolist():
             middle = (s["uav_pos"][:, i, b] + s["uav_pos"][:, j, b]) / 2
             same = bool(held[i, b] == held[j, b])
@@ -198,6 +194,14 @@ def play(learner: MADDPG, env: UAVSwarmEnv) -> Played:
         conflicts,
         episode_conflicts,
     )
+
+
+def _still_on(ongoing: dict[tuple[int, int, int], _Event], now: Tensor) -> list[_Event]:
+    """Forget the events of ``ongoing`` whose contact ``now`` (indexed by their keys) no
+    longer holds; return those still on."""
+    for key in [key for key in ongoing if not now[key]]:
+        del ongoing[key]
+    return list(ongoing.values())
 
 
 def _shield_step(learner: MADDPG, batch: dict[str, Tensor]) -> dict[str, Tensor]:
