@@ -38,7 +38,9 @@ def parse_eval_set(pairs: list[str]) -> dict[str, Any]:
 
 def is_checkpoint_of(folder: Path, spec: dict[str, Any]) -> bool:
     """Whether the run folder holds the finished run a (current) record's ``spec`` names:
-    the config.json training writes for it, and a checkpoint at the record's budget."""
+    the config.json training writes for it, and a checkpoint at the record's budget. As with
+    records (``stands_for``), a config field added since the run was trained is not held
+    against it."""
     config_file, weights = folder / "config.json", folder / CHECKPOINT
     if not config_file.exists() or not weights.exists():
         return False
@@ -51,7 +53,13 @@ def is_checkpoint_of(folder: Path, spec: dict[str, Any]) -> bool:
         "algo_config": asdict(config),
         "env_config": asdict(with_overrides(env, config.env_overrides())),  # as it flew
     }
-    if json.loads(config_file.read_text()) != json.loads(json.dumps(expected)):
+    written, wanted = json.loads(config_file.read_text()), json.loads(json.dumps(expected))
+    configs = ("algo_config", "env_config")
+    if {k: v for k, v in written.items() if k not in configs} != {
+        k: v for k, v in wanted.items() if k not in configs
+    }:
+        return False
+    if not all(written.get(part, {}).items() <= wanted[part].items() for part in configs):
         return False
     state = torch.load(weights, map_location="cpu", weights_only=True, mmap=True)
     return bool(int(state["episodes"]) == unit.episodes)

@@ -25,6 +25,7 @@ from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.allocator import keep_freed_memory
 from swarmdeck.env import make
 from swarmdeck.env.core import UAVSwarmEnv
+from swarmdeck.env.metrics import ACCUMULATORS
 from swarmdeck.signals import stop_signals_handled
 
 CHECKPOINT = "checkpoint.pt"
@@ -302,6 +303,9 @@ def load_checkpoint(path: Path, learner: MADDPG, env: UAVSwarmEnv) -> tuple[int,
     # mapped file, which the next checkpoint replaces.
     learner.load_acting_state({k: v.clone() for k, v in state["acting"].items()})
     env.state = {k: v.clone() for k, v in state["env_state"].items()}
+    for name in ACCUMULATORS:  # a counter newer than the checkpoint starts its episodes at 0
+        if name not in env.state:
+            env.state[name] = torch.zeros_like(env.state["ep_reward"])
     env.generator.set_state(state["env_generator"].clone())
     env._obs = state["env_obs"].clone()
     return int(state["episodes"]), int(state["transitions"]), float(state["elapsed"])

@@ -113,3 +113,13 @@ def test_only_the_recorded_runs_own_checkpoint_is_evaluated(tmp_path: Path) -> N
     assert not is_checkpoint_of(tmp_path / "runs/3a2o/maddpg/seed0", spec)  # another seed
     assert not is_checkpoint_of(folder, {**spec, "episodes": 3})  # another budget
     assert not is_checkpoint_of(folder, {**spec, "overrides": {"max_steps": 11}})  # settings
+    # A run trained before a field was added (its config.json lacks it) is still the run;
+    # one whose config names a value other than what the record resolves to is not.
+    config_file = folder / "config.json"
+    written = json.loads(config_file.read_text())
+    del written["env_config"]["uav_separation"]
+    config_file.write_text(json.dumps(written))
+    assert is_checkpoint_of(folder, spec)
+    written["env_config"]["max_steps"] = 11
+    config_file.write_text(json.dumps(written))
+    assert not is_checkpoint_of(folder, spec)

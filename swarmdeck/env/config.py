@@ -116,7 +116,8 @@ class EnvConfig:
         1e-4,
         "How far short of a zone's contact edge threat_shield stops a move: a UAV never comes "
         "closer to a zone's centre than uav_radius + threat_radius + shield_margin by its own "
-        "move (one already that close may still turn and leave).",
+        "move (one already that close may still turn and leave). uav_separation keeps the "
+        "same margin outside a teammate's contact distance.",
         lo=1e-6,
         hi=1.0,
     )
@@ -135,6 +136,17 @@ class EnvConfig:
         "episode.",
         lo=0.0,
         hi=1.0,
+    )
+    uav_separation: bool = spec(
+        False,
+        "A safety layer for the UAV-UAV conflicts, like threat_shield and not part of the "
+        "paper's method: the UAVs move one after another in index order, and a move that "
+        "would bring a UAV within 2 uav_radius + shield_margin of a teammate (where the "
+        "teammate stands after its own move this step, or before it if it moves later) stops "
+        "at the first such point; a UAV already that close may only move away, and one "
+        "already in contact is left free. The heading change stands. No two UAVs apart come "
+        "into contact; separation_steps counts its interventions. After threat_shield, and "
+        "never into a zone the shield keeps the UAV out of.",
     )
     target_position_noise: float = spec(
         0.05,

@@ -90,6 +90,20 @@ def obs_dim(config: EnvConfig) -> int:
     return max(int(part.stop) for part in obs_layout(config).values())
 
 
+def _flown_before(start: Tensor, step: Tensor, radius: float, guarded: Tensor) -> Tensor:
+    """The fraction of a straight move ``step`` (2, ...) flown before it first comes within
+    ``radius`` of each obstacle (``start``: from the obstacle to the mover, (2, ...)): 1
+    where it never does or the obstacle is not ``guarded``, 0 for a move inward from within
+    ``radius``. The first root f of |start + f step| = radius, a f^2 + 2 b f + q = 0."""
+    a = step.square().sum(0).clamp(min=1e-12)
+    b = (start * step).sum(0)
+    q = start.square().sum(0) - radius**2
+    disc = b.square() - a * q
+    first = (-b - disc.clamp(min=0.0).sqrt()) / a
+    crosses = guarded & (b < 0) & (disc > 0) & (first < 1.0)
+    return torch.where(crosses, first.clamp(min=0.0), 1.0)
+
+
 class StepKernel:
     """The step function of one config, with its constant tensors built once on the device."""
 
@@ -125,19 +139,20 @@ class StepKernel:
     def __call__(self, state: State, actions: Tensor) -> tuple[State, State]:
         """Advance every environment one step; ``actions`` (B, N, 2) in [-1, 1] (clipped)."""
         # ALGO LOGIC (environment): the order of one step is the model of the paper's world.
-        state, boundary, flown, shielded = self.move(state, actions)
-        state, out = self.events(state, boundary, flown, shielded)
+        state, boundary, flown, cuts = self.move(state, actions)
+        state, out = self.events(state, boundary, flown, cuts)
         out["obs"] = self.observe(state)
         return state, out
 
     def move(self, state: State, actions: Tensor) -> tuple[State, Tensor, Tensor, Tensor]:
         """UAVs fly, targets move, the team observes fuzzy target positions. Returns the
         state, where UAVs were held at the boundary (N, B), the distance each flew (N, B) and
-        where the threat shield cut a move (N, B; never without it)."""
+        where the threat shield and the separation layer cut a move (2, N, B; never without
+        them)."""
         c = self.config
         s = dict(state)
         before = s["uav_pos"]
-        boundary, shielded = self._fly_uavs(s, actions.permute(2, 1, 0))
+        boundary, cuts = self._fly_uavs(s, actions.permute(2, 1, 0))
         moved = s["uav_pos"] - before
         flown = (moved[0].square() + moved[1].square()).sqrt()
         u = rng.uniforms(s["rng_key"], s["draws"], self.lanes).T.reshape(4, c.n_targets, -1)
@@ -147,10 +162,10 @@ class StepKernel:
         angle = (2 * math.pi) * u[3]
         noise = torch.stack((radius * angle.cos(), radius * angle.sin()))
         s["fuzzy_target_pos"] = s["target_pos"] + c.target_position_noise * noise
-        return s, boundary, flown, shielded
+        return s, boundary, flown, cuts
 
     def events(
-        self, state: State, boundary: Tensor, flown: Tensor, shielded: Tensor
+        self, state: State, boundary: Tensor, flown: Tensor, cuts: Tensor
     ) -> tuple[State, State]:
         """Contacts, captures, re-assignment, the reward terms and the episode counts."""
         c = self.config
@@ -197,6 +212,7 @@ class StepKernel:
             "boundary": -c.boundary_penalty * boundary.to(f32),
             "time": -c.time_penalty * running,
         }
+        shielded = cuts[0]
         if c.shield_penalty > 0:  # a config constant: the default step has no shield term
             cut = c.shield_penalty * shielded.to(f32)
             terms["threat_collision"] = terms["threat_collision"] - cut
@@ -218,6 +234,8 @@ class StepKernel:
         s["ep_boundary_hits"] = s["ep_boundary_hits"] + boundary.sum(0)
         if c.threat_shield:
             s["ep_shield_steps"] = s["ep_shield_steps"] + shielded.sum(0)
+        if c.uav_separation:
+            s["ep_separation_steps"] = s["ep_separation_steps"] + cuts[1].sum(0)
 
         out = {name: value.T.contiguous() for name, value in terms.items()}
         out["reward"] = reward.T.contiguous()
@@ -226,8 +244,8 @@ class StepKernel:
 
     def _fly_uavs(self, s: State, actions: Tensor) -> tuple[Tensor, Tensor]:
         """Eqs. (1)-(4), semi-implicit Euler: phi += omega, then (x, y) += v (cos phi, sin phi).
-        UAVs are held inside the arena; returns (N, B) true where one was held, and (N, B)
-        true where ``threat_shield`` cut its move."""
+        UAVs are held inside the arena; returns (N, B) true where one was held, and (2, N, B)
+        true where ``threat_shield`` (row 0) and ``uav_separation`` (row 1) cut its move."""
         c = self.config
         actions = actions.clamp(-1.0, 1.0)  # (2, N, B)
         speed = (actions[0] + 1.0) * (0.5 * c.uav_max_speed)
@@ -238,12 +256,15 @@ class StepKernel:
         limit = c.arena_half_size - c.uav_radius
         held = moved.clamp(-limit, limit)
         boundary = (held != moved).any(0)
-        shielded = torch.zeros_like(boundary)
+        shielded = separated = torch.zeros_like(boundary)
         if c.threat_shield and c.n_threats > 0:
             held, kept, shielded = self._shield(s, held)
             speed = speed * kept
+        if c.uav_separation and c.n_uavs > 1:
+            held, kept, separated = self._separate(s, held)
+            speed = speed * kept
         s["uav_pos"], s["uav_heading"], s["uav_speed"] = held, heading, speed
-        return boundary, shielded
+        return boundary, torch.stack((shielded, separated))
 
     def _shield(self, s: State, moved: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """``EnvConfig.threat_shield``: the UAVs' positions after their moves (2, N, B) kept
@@ -263,14 +284,7 @@ class StepKernel:
         start_sq = start.square().sum(0)
         outside = start_sq >= reach**2
         sensed = start_sq <= (c.sensing_range + c.threat_radius) ** 2
-        # |start + f step| = reach + shield_margin: the first root f of a f^2 + 2 b f + q = 0.
-        a = step.square().sum(0).clamp(min=1e-12)
-        b = (start * step).sum(0)
-        q = start_sq - (reach + c.shield_margin) ** 2
-        disc = b.square() - a * q
-        first = (-b - disc.clamp(min=0.0).sqrt()) / a
-        crosses = outside & sensed & (b < 0) & (disc > 0) & (first < 1.0)
-        keep, zone = torch.where(crosses, first.clamp(min=0.0), 1.0).min(1)  # (N, B)
+        keep, zone = _flown_before(start, step, reach + c.shield_margin, outside & sensed).min(1)
         shielded = pos + keep * (moved - pos)
         cut = keep < 1.0
         if c.shield_slide:
@@ -292,6 +306,47 @@ class StepKernel:
             keep = torch.where(s["shield_on"], keep, 1.0)
             cut = cut & s["shield_on"]
         return shielded, keep, cut
+
+    def _separate(self, s: State, moved: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """``EnvConfig.uav_separation``: the UAVs' positions after their moves (2, N, B) with
+        no pair brought into contact, the fraction of each move's length flown (N, B), and
+        where a move was cut (N, B). UAV i moves after UAVs 0..i-1 and before i+1..N-1: its
+        straight move from its position to ``moved`` stops at the first point within
+        2 uav_radius + shield_margin of a teammate, the earlier ones where they now stand
+        and the later ones where they stand yet (each of those then keeps clear of it in
+        turn). One already that close may only move away, one in contact is free. A point
+        that rounding leaves in contact, or (after a sliding shield's move, not a straight
+        one) inside a zone the UAV was outside of, gives way to staying put, which every
+        earlier UAV kept clear of."""
+        c = self.config
+        pos = s["uav_pos"]
+        touch_sq = (2 * c.uav_radius) ** 2
+        guard_zones = c.threat_shield and c.shield_slide and c.n_threats > 0
+        placed: list[Tensor] = []
+        cut: list[Tensor] = []
+        for i in range(c.n_uavs):
+            mates = (
+                torch.cat((torch.stack(placed, 1), pos[:, i + 1 :]), 1) if placed else pos[:, 1:]
+            )
+            here, step = pos[:, i], moved[:, i] - pos[:, i]  # (2, B)
+            start = here[:, None] - mates  # (2, N - 1, B) teammate to UAV
+            apart = start.square().sum(0) >= touch_sq
+            keep = _flown_before(start, step[:, None], 2 * c.uav_radius + c.shield_margin, apart)
+            keep = keep.min(0).values  # (B,)
+            end = here + keep * step
+            stay = (((end[:, None] - mates).square().sum(0) < touch_sq) & apart).any(0)
+            if guard_zones:
+                reach_sq = (c.uav_radius + c.threat_radius) ** 2
+                was = (here[:, None] - s["threat_pos"]).square().sum(0) >= reach_sq  # (K, B)
+                now = (end[:, None] - s["threat_pos"]).square().sum(0) < reach_sq
+                stay = stay | ((was & now).any(0) & (keep < 1.0) & s["shield_on"])
+            placed.append(torch.where(stay, here, end))
+            cut.append((keep < 1.0) | stay)
+        separated = torch.stack(placed, 1)
+        length = (moved - pos).norm(dim=0)
+        flown = (separated - pos).norm(dim=0) / length.clamp(min=1e-12)
+        kept = torch.where(length > 1e-12, flown.clamp(max=1.0), 1.0)
+        return separated, kept, torch.stack(cut)
 
     def _slide(
         self,

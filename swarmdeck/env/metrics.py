@@ -21,6 +21,8 @@ METRICS: dict[str, str] = {
     "a flight through a zone.",
     "shield_steps": "Shield interventions: the UAV-steps at which threat_shield cut a UAV's "
     "move short to keep it out of a threat zone; 0 without the shield.",
+    "separation_steps": "Separation interventions: the UAV-steps at which uav_separation cut "
+    "a UAV's move short to keep it out of contact with a teammate; 0 without it.",
     "uav_conflicts": "UAV-UAV conflicts: the number of times two UAVs came into contact "
     "(centre distance < twice the UAV radius), counted once per entry per pair.",
     "early_warnings": "Early-warning intrusions: the number of times a UAV entered the critical "
@@ -46,6 +48,7 @@ ACCUMULATORS = (
     "ep_tec",
     "ep_zone_steps",
     "ep_shield_steps",
+    "ep_separation_steps",
     "ep_uav_conflicts",
     "ep_early_warnings",
     "ep_boundary_hits",
@@ -69,6 +72,7 @@ def episode_metrics(state: dict[str, Tensor], config: EnvConfig) -> dict[str, Te
         "tec": state["ep_tec"].clone(),
         "zone_steps": state["ep_zone_steps"].clone(),
         "shield_steps": state["ep_shield_steps"].clone(),
+        "separation_steps": state["ep_separation_steps"].clone(),
         "uav_conflicts": state["ep_uav_conflicts"].clone(),
         "early_warnings": state["ep_early_warnings"].clone(),
         "boundary_hits": state["ep_boundary_hits"].clone(),

@@ -297,6 +297,21 @@ def test_checkpoint_round_trip_restores_the_policy(tmp_path: Path) -> None:
     assert state["episodes"] == 8
 
 
+def test_a_checkpoint_from_before_a_new_episode_counter_resumes_with_it_at_zero(
+    tmp_path: Path,
+) -> None:
+    # A run checkpointed by a version without separation_steps resumes and reports it as 0.
+    train(tiny("maddpg", tmp_path, episodes=8), Recorder())
+    path = tmp_path / "checkpoint.pt"
+    state = torch.load(path, weights_only=True)
+    del state["env_state"]["ep_separation_steps"]
+    torch.save(state, path)
+    rest = Recorder(first_index=8)
+    train(tiny("maddpg", tmp_path, episodes=16), rest, resume=True)
+    assert len(rest.episodes) == 8
+    assert [e["separation_steps"] for e in rest.episodes] == [0.0] * 8
+
+
 def test_a_checkpoint_saves_the_replay_without_copying_it(tmp_path: Path) -> None:
     """The replay is gigabytes on the larger scenarios: a copy made to save it once doubled a
     10a5o run's memory and had it killed."""

@@ -94,7 +94,13 @@ def test_wrong_action_shape_is_refused() -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "shield", [{}, {"threat_shield": True, "shield_share": 0.5}], ids=["plain", "half-shielded"]
+    "shield",
+    [
+        {},
+        {"threat_shield": True, "shield_share": 0.5},
+        {"threat_shield": True, "shield_slide": True, "uav_separation": True},
+    ],
+    ids=["plain", "half-shielded", "separated"],
 )
 def test_compiled_step_matches_eager_to_float_rounding(shield: dict[str, Any]) -> None:
     eager = rollout(5, steps=30, max_steps=12, **shield)
