@@ -12,8 +12,10 @@ Systems and configurations:
 
 * swarmdeck ``3a2o`` (3 UAVs, 3 targets, 2 threat zones) at n_envs 1, 1024 and 8192, eager and
   ``compile=True`` (its compilation, tens of seconds, happens in an untimed warm-up that also
-  runs through one auto-reset); and at 8192 with the threat shield on
-  (``EnvConfig.threat_shield``), to give what the safety layer adds to a step.
+  runs through one auto-reset); at 8192 with the threat shield on
+  (``EnvConfig.threat_shield``) and with the separation layer on (``uav_separation``), to
+  give what each safety layer adds to a step; and ``10a5o`` at 1024 without and with the
+  separation layer, whose UAVs move one after another (its cost grows with the UAVs).
 * VMAS ``simple_tag`` (3 adversaries + 1 good agent, all policy-driven, 2 obstacles) at n_envs
   1024 and 8192, with its default 10 physics substeps and with 1. The scenario hard-codes
   ``substeps=10`` in its ``World`` and takes no keyword for it (an unknown scenario keyword
@@ -63,6 +65,8 @@ SLOW_CAP_S = 10.0
 SIZES = (1, 1024, 8192)
 PEER_SIZES = (1024, 8192)
 BIG = 8192
+#: The environments of the 10a5o rows without and with the separation layer.
+SEPARATION_N_ENVS = 1024
 GOAL_AGENT_STEPS = 10e6
 GOAL_PEER_RATIO = 3.0
 GOAL_SINGLE_RATIO = 1.0
@@ -186,12 +190,18 @@ def swarmdeck_rows(settings: Settings, compiled_too: bool) -> list[Row]:
     from swarmdeck.env import make
 
     rows: list[Row] = []
-    # The threat shield (EnvConfig.threat_shield) at the largest size: what the safety layer
-    # adds to a step.
-    variants = [(n, False) for n in SIZES] + [(SIZES[-1], True)]
+    # The safety layers at the largest size, and the separation layer with ten UAVs: what
+    # each adds to a step. (scenario, n_envs, the label's suffix, the fields it sets)
+    variants: list[tuple[str, int, str, dict[str, Any]]] = [
+        *(("3a2o", n, "", {}) for n in SIZES),
+        ("3a2o", BIG, " + shield", {"threat_shield": True}),
+        ("3a2o", BIG, " + separation", {"uav_separation": True}),
+        ("10a5o", SEPARATION_N_ENVS, "", {}),
+        ("10a5o", SEPARATION_N_ENVS, " + separation", {"uav_separation": True}),
+    ]
     for compiled in (False, True) if compiled_too else (False,):
-        for n_envs, shield in variants:
-            env = make("3a2o", n_envs=n_envs, seed=0, compile=compiled, threat_shield=shield)
+        for scenario, n_envs, suffix, fields in variants:
+            env = make(scenario, n_envs=n_envs, seed=0, compile=compiled, **fields)
             gen = torch.Generator().manual_seed(0)
             shape = (n_envs, env.n_uavs, 2)
             pool = [torch.rand(shape, generator=gen) * 2 - 1 for _ in range(POOL)]
@@ -201,10 +211,8 @@ def swarmdeck_rows(settings: Settings, compiled_too: bool) -> list[Row]:
 
             # Compiled: the warm-up builds the kernels and runs through one auto-reset.
             warmup = MAX_STEPS + 5 if compiled else settings.warmup_steps
-            mode = ("compiled" if compiled else "eager") + (" + shield" if shield else "")
-            rows.append(
-                run_config("swarmdeck", f"3a2o {mode}", n_envs, env.n_uavs, step, settings, warmup)
-            )
+            config = f"{scenario} {'compiled' if compiled else 'eager'}{suffix}"
+            rows.append(run_config("swarmdeck", config, n_envs, env.n_uavs, step, settings, warmup))
             del env, pool, step
     return rows
 
@@ -291,10 +299,14 @@ def mpe2_rows(settings: Settings) -> list[Row]:
 
 # ----------------------------------------------------------------------------- reporting
 def best(rows: list[Row], system: str | None, n_envs: int, peers: bool = False) -> Row | None:
+    """The fastest row of ``system`` (or of the peers) at ``n_envs``; of swarmdeck's, only
+    the plain 3a2o ones: the safety layers are not the environment's default."""
     pick = [
         r
         for r in rows
-        if r.n_envs == n_envs and (r.system != "swarmdeck" if peers else r.system == system)
+        if r.n_envs == n_envs
+        and (r.system != "swarmdeck" if peers else r.system == system)
+        and (r.system != "swarmdeck" or r.config in ("3a2o eager", "3a2o compiled"))
     ]
     return max(pick, key=lambda r: r.agent_steps_per_s) if pick else None
 
@@ -341,15 +353,27 @@ def ratios(rows: list[Row]) -> tuple[list[str], dict[str, Any]]:
         )
         figures["swarmdeck_single_over_mpe2_us_per_step"] = r
         figures["swarmdeck_single_config"] = sd_one.config
+    layers = [
+        ("3a2o", BIG, "shield", "threat shield"),
+        ("3a2o", BIG, "separation", "separation layer"),
+        ("10a5o", SEPARATION_N_ENVS, "separation", "separation layer"),
+    ]
     for mode in ("eager", "compiled"):
-        plain = next((r for r in rows if r.config == f"3a2o {mode}" and r.n_envs == BIG), None)
-        shielded = next(
-            (r for r in rows if r.config == f"3a2o {mode} + shield" and r.n_envs == BIG), None
-        )
-        if plain is not None and shielded is not None:
-            r = shielded.us_per_step / plain.us_per_step
-            lines.append(f"- threat shield @ {BIG}, {mode}: {r:.2f}× the step time without it")
-            figures[f"shield_over_plain_{mode}_{BIG}"] = r
+        for scenario, n_envs, layer, words in layers:
+            plain, layered = (
+                next(
+                    (r for r in rows if r.config == config and r.n_envs == n_envs),
+                    None,
+                )
+                for config in (f"{scenario} {mode}", f"{scenario} {mode} + {layer}")
+            )
+            if plain is not None and layered is not None:
+                r = layered.us_per_step / plain.us_per_step
+                lines.append(
+                    f"- {words}, {scenario} @ {n_envs}, {mode}: {r:.2f}× the step time without it"
+                )
+                prefix = "" if scenario == "3a2o" else f"{scenario}_"
+                figures[f"{prefix}{layer}_over_plain_{mode}_{n_envs}"] = r
     return lines, figures
 
 
