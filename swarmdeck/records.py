@@ -110,9 +110,15 @@ def stands_for(recorded: dict[str, Any], unit: "Unit | PlannerUnit") -> bool:
         k: v for k, v in current.items() if k != "configs"
     }:
         return False
-    configs = recorded.get("configs", {})
-    return set(configs) == set(current["configs"]) and all(
-        configs[part].items() <= current["configs"][part].items() for part in configs
+    return configs_stand(recorded.get("configs", {}), current["configs"])
+
+
+def configs_stand(recorded: dict[str, Any], current: dict[str, Any]) -> bool:
+    """Whether configs written for a run (part name -> fields) still describe it now: the
+    same parts, and every field written at its current value. A field added since is not
+    held against the run (its default keeps the earlier behaviour); a removed one is."""
+    return set(recorded) == set(current) and all(
+        recorded[part].items() <= current[part].items() for part in recorded
     )
 
 

@@ -19,7 +19,7 @@ import torch
 from swarmdeck.config import field_types, parse_assignment, with_overrides
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.evaluate import evaluate
-from swarmdeck.records import Unit, eval_key, evaluation, machine, write_record
+from swarmdeck.records import Unit, configs_stand, eval_key, evaluation, machine, write_record
 from swarmdeck.train import CHECKPOINT
 
 
@@ -39,7 +39,7 @@ def parse_eval_set(pairs: list[str]) -> dict[str, Any]:
 def is_checkpoint_of(folder: Path, spec: dict[str, Any]) -> bool:
     """Whether the run folder holds the finished run a (current) record's ``spec`` names:
     the config.json training writes for it, and a checkpoint at the record's budget. As with
-    records (``stands_for``), a config field added since the run was trained is not held
+    records (``configs_stand``), a config field added since the run was trained is not held
     against it."""
     config_file, weights = folder / "config.json", folder / CHECKPOINT
     if not config_file.exists() or not weights.exists():
@@ -59,7 +59,7 @@ def is_checkpoint_of(folder: Path, spec: dict[str, Any]) -> bool:
         k: v for k, v in wanted.items() if k not in configs
     }:
         return False
-    if not all(written.get(part, {}).items() <= wanted[part].items() for part in configs):
+    if not configs_stand({p: written.get(p, {}) for p in configs}, {p: wanted[p] for p in configs}):
         return False
     state = torch.load(weights, map_location="cpu", weights_only=True, mmap=True)
     return bool(int(state["episodes"]) == unit.episodes)

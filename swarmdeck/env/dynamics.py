@@ -30,7 +30,7 @@ from torch import Tensor
 
 from swarmdeck.env import rng
 from swarmdeck.env.config import EnvConfig
-from swarmdeck.env.separation import flown_before, separate
+from swarmdeck.env.separation import flown_before, separate, share_flown
 
 #: The 8 target headings, every 45 degrees, as unit vectors.
 HEADINGS = [(math.cos(k * math.pi / 4), math.sin(k * math.pi / 4)) for k in range(8)]
@@ -127,15 +127,17 @@ class StepKernel:
         """Advance every environment one step; ``actions`` (B, N, 2) in [-1, 1] (clipped)."""
         # ALGO LOGIC (environment): the order of one step is the model of the paper's world.
         state, boundary, flown, cuts = self.move(state, actions)
-        state, out = self.events(state, boundary, flown, cuts)
+        state, out = self.events(state, boundary, flown, *cuts)
         out["obs"] = self.observe(state)
         return state, out
 
-    def move(self, state: State, actions: Tensor) -> tuple[State, Tensor, Tensor, Tensor]:
+    def move(
+        self, state: State, actions: Tensor
+    ) -> tuple[State, Tensor, Tensor, tuple[Tensor, Tensor]]:
         """UAVs fly, targets move, the team observes fuzzy target positions. Returns the
         state, where UAVs were held at the boundary (N, B), the distance each flew (N, B) and
-        where the threat shield and the separation layer cut a move (2, N, B; never without
-        them)."""
+        where the threat shield and the separation layer cut a move (two (N, B); never
+        without them)."""
         c = self.config
         s = dict(state)
         before = s["uav_pos"]
@@ -152,7 +154,7 @@ class StepKernel:
         return s, boundary, flown, cuts
 
     def events(
-        self, state: State, boundary: Tensor, flown: Tensor, cuts: Tensor
+        self, state: State, boundary: Tensor, flown: Tensor, shielded: Tensor, separated: Tensor
     ) -> tuple[State, State]:
         """Contacts, captures, re-assignment, the reward terms and the episode counts."""
         c = self.config
@@ -199,7 +201,6 @@ class StepKernel:
             "boundary": -c.boundary_penalty * boundary.to(f32),
             "time": -c.time_penalty * running,
         }
-        shielded = cuts[0]
         if c.shield_penalty > 0:  # a config constant: the default step has no shield term
             cut = c.shield_penalty * shielded.to(f32)
             terms["threat_collision"] = terms["threat_collision"] - cut
@@ -222,17 +223,17 @@ class StepKernel:
         if c.threat_shield:
             s["ep_shield_steps"] = s["ep_shield_steps"] + shielded.sum(0)
         if c.uav_separation:
-            s["ep_separation_steps"] = s["ep_separation_steps"] + cuts[1].sum(0)
+            s["ep_separation_steps"] = s["ep_separation_steps"] + separated.sum(0)
 
         out = {name: value.T.contiguous() for name, value in terms.items()}
         out["reward"] = reward.T.contiguous()
         out["terminated"], out["truncated"] = terminated, truncated
         return s, out
 
-    def _fly_uavs(self, s: State, actions: Tensor) -> tuple[Tensor, Tensor]:
+    def _fly_uavs(self, s: State, actions: Tensor) -> tuple[Tensor, tuple[Tensor, Tensor]]:
         """Eqs. (1)-(4), semi-implicit Euler: phi += omega, then (x, y) += v (cos phi, sin phi).
-        UAVs are held inside the arena; returns (N, B) true where one was held, and (2, N, B)
-        true where ``threat_shield`` (row 0) and ``uav_separation`` (row 1) cut its move."""
+        UAVs are held inside the arena; returns (N, B) true where one was held, and two (N, B)
+        true where ``threat_shield`` and ``uav_separation`` cut its move."""
         c = self.config
         actions = actions.clamp(-1.0, 1.0)  # (2, N, B)
         speed = (actions[0] + 1.0) * (0.5 * c.uav_max_speed)
@@ -251,7 +252,7 @@ class StepKernel:
             held, kept, separated = separate(c, s, held)
             speed = speed * kept
         s["uav_pos"], s["uav_heading"], s["uav_speed"] = held, heading, speed
-        return boundary, torch.stack((shielded, separated))
+        return boundary, (shielded, separated)
 
     def _shield(self, s: State, moved: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """``EnvConfig.threat_shield``: the UAVs' positions after their moves (2, N, B) kept
@@ -282,12 +283,8 @@ class StepKernel:
         stay = entered.any(1)  # (N, B)
         shielded = torch.where(stay, pos, shielded)
         cut = cut | stay
-        if c.shield_slide:  # the share of the move's length flown
-            length = (moved - pos).norm(dim=0)
-            flown = (shielded - pos).norm(dim=0) / length.clamp(min=1e-12)
-            keep = torch.where(length > 1e-12, flown.clamp(max=1.0), 1.0)
-        else:
-            keep = torch.where(stay, 0.0, keep)
+        # A slid move's share of the length flown; a stopped one's keep, 0 where it stayed.
+        keep = share_flown(pos, moved, shielded) if c.shield_slide else torch.where(stay, 0.0, keep)
         if c.shield_share < 1.0:  # the episodes that drew no shield fly as they would
             shielded = torch.where(s["shield_on"], shielded, moved)
             keep = torch.where(s["shield_on"], keep, 1.0)

@@ -62,7 +62,13 @@ def separate(
         placed.append(torch.where(stay, here, end))
         cut.append((keep < 1.0) | stay)
     separated = torch.stack(placed, 1)
+    return separated, share_flown(pos, moved, separated), torch.stack(cut)
+
+
+def share_flown(pos: Tensor, moved: Tensor, end: Tensor) -> Tensor:
+    """The share of each commanded move's length (``pos`` to ``moved``, (2, N, B)) that the
+    UAV flew to ``end``, at most 1; 1 for a move of no length. A safety layer's move need
+    not lie on the commanded segment (a slide), so it is measured by length."""
     length = (moved - pos).norm(dim=0)
-    flown = (separated - pos).norm(dim=0) / length.clamp(min=1e-12)
-    kept = torch.where(length > 1e-12, flown.clamp(max=1.0), 1.0)
-    return separated, kept, torch.stack(cut)
+    flown = (end - pos).norm(dim=0) / length.clamp(min=1e-12)
+    return torch.where(length > 1e-12, flown.clamp(max=1.0), 1.0)
