@@ -11,6 +11,7 @@ from dataclasses import asdict
 from typing import Any
 
 from swarmdeck.algos import CONFIGS, learner_config
+from swarmdeck.algos.configs import check_pairing
 from swarmdeck.config import check_value, field_types, json_schema
 from swarmdeck.env.config import SCENARIOS, EnvConfig, scenario_config
 
@@ -63,6 +64,7 @@ def resolve(
     try:
         algo_config, env_overrides = learner_config(algo, config)
         env_config = scenario_config(scenario, **{**env_overrides, **algo_config.env_overrides()})
+        check_pairing(algo_config, env_config)
     except ValueError as error:
         match = _FIELD_PREFIX.match(str(error))
         loc = (*where, "config", match.group(1)) if match else (*where, "config")

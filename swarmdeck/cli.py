@@ -41,10 +41,13 @@ def cmd_train(args: argparse.Namespace) -> int:
         checkpoint_on_stop=True,
     )
     from swarmdeck.algos import learner_config
+    from swarmdeck.algos.configs import check_pairing
     from swarmdeck.env.config import scenario_config
 
     config, env_overrides = learner_config(spec.algo, spec.overrides)
-    scenario_config(spec.scenario, **{**env_overrides, **config.env_overrides()})  # validate
+    check_pairing(
+        config, scenario_config(spec.scenario, **{**env_overrides, **config.env_overrides()})
+    )
     reporter = FileReporter(spec.out, config.episodes, quiet=args.quiet)
     try:
         with stop_on_interrupt(reporter, "swarmdeck train"):

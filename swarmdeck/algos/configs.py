@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from swarmdeck.config import spec, validate_fields
+from swarmdeck.env.config import EnvConfig
 
 #: UAV-to-target assignment methods of the classical planner.
 ASSIGNMENTS = ("hungarian", "greedy", "env")
@@ -78,6 +79,17 @@ class MaddpgConfig:
         "the learner is trained on rise linearly from 0 to the environment's values (a "
         "curriculum: fly and capture first, then keep clear); 0: the full penalties from the "
         "start. The reported reward and TEC are always the environment's.",
+        lo=0.0,
+        hi=1.0,
+    )
+    shield_fade: float = spec(
+        0.0,
+        "Fraction of the episodes, at the end of training, over which the share of episodes "
+        "that the environment's threat_shield acts in falls linearly from its shield_share to "
+        "0 (a curriculum, not the paper's method: learn to fly and capture behind the shield, "
+        "then meet the zones' real cost and learn to keep clear without it). Each episode "
+        "draws the shield at its start (the metric shielded). Needs threat_shield=true. 0: "
+        "the shield acts as configured to the end.",
         lo=0.0,
         hi=1.0,
     )
@@ -376,3 +388,25 @@ class ClassicalConfig:
 
     def __post_init__(self) -> None:
         validate_fields(self)
+
+
+def check_pairing(config: MaddpgConfig, env_config: EnvConfig) -> None:
+    """Refuse a learner's fields that the environment it trains in cannot honour, naming the
+    field: the command line, the server and the learner all check the pair before training."""
+    owner = type(config).__name__
+    if config.shield_imitation > 0 and not env_config.threat_shield:
+        raise ValueError(
+            f"{owner}.shield_imitation: learns from the moves the threat shield cuts; train "
+            "with the environment's threat_shield=true (or set shield_imitation=0)"
+        )
+    if "turn" in config.shield_imitation_of and not env_config.shield_slide:
+        raise ValueError(
+            f"{owner}.shield_imitation_of: {config.shield_imitation_of!r} learns the turn of "
+            "the moves the sliding shield redirects; train with the environment's "
+            "shield_slide=true"
+        )
+    if config.shield_fade > 0 and not env_config.threat_shield:
+        raise ValueError(
+            f"{owner}.shield_fade: fades out the threat shield; train with the environment's "
+            "threat_shield=true (or set shield_fade=0)"
+        )

@@ -24,7 +24,7 @@ from swarmdeck.algos.common import (
     clip_grad_per_agent,
     soft_update,
 )
-from swarmdeck.algos.configs import MaddpgConfig
+from swarmdeck.algos.configs import MaddpgConfig, check_pairing
 from swarmdeck.algos.replay import ReplayBuffer, SuccessorStore
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import StepOutput
@@ -44,7 +44,7 @@ class MADDPG:
     config: MaddpgConfig
 
     def __init__(self, config: MaddpgConfig, env_config: EnvConfig, seed: int = 0) -> None:
-        shield_imitation.check_config(config, env_config)
+        check_pairing(config, env_config)
         self.config = config
         self.env_config = env_config
         self.device = torch.device(config.device)

@@ -11,24 +11,8 @@ and may later fly without it. Shapes: N UAVs, b batch.
 import torch
 from torch import Tensor
 
-from swarmdeck.algos.configs import MaddpgConfig
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.dynamics import obs_layout
-
-
-def check_config(config: MaddpgConfig, env_config: EnvConfig) -> None:
-    """Refuse imitation settings the environment cannot teach, naming the field."""
-    if config.shield_imitation > 0 and not env_config.threat_shield:
-        raise ValueError(
-            "shield_imitation: learns from the moves the threat shield cuts; train with "
-            "the environment's threat_shield=true (or set shield_imitation=0)"
-        )
-    if "turn" in config.shield_imitation_of and not env_config.shield_slide:
-        raise ValueError(
-            f"shield_imitation_of: {config.shield_imitation_of!r} learns the turn of the "
-            "moves the sliding shield redirects; train with the environment's "
-            "shield_slide=true"
-        )
 
 
 def shield_excess(

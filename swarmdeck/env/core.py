@@ -75,6 +75,9 @@ class UAVSwarmEnv:
         self.seed = int(torch.randint(0, 2**31 - 1, ()).item()) if seed is None else seed
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(self.seed)
+        #: The share of new episodes that threat_shield acts in: the config's shield_share,
+        #: until a training curriculum changes it (set_shield_share).
+        self.shield_share = config.shield_share
         self.kernel = StepKernel(config, self.device)
         if compile:
             self.kernel.compile()
@@ -122,6 +125,16 @@ class UAVSwarmEnv:
             self._spawn(idx)
         self._obs = self.kernel.observe(self.state)
         return self._obs
+
+    def set_shield_share(self, share: float) -> None:
+        """From now on, threat_shield acts in this share of the new episodes (drawn at each
+        one's start; the episodes under way keep their draw). For a training curriculum
+        (``shield_fade``); a config's own shield_share is the share from the start."""
+        if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0 <= share <= 1:
+            raise ValueError(f"shield_share: expected a number in [0, 1], got {share!r}")
+        if share < 1.0 and self.config.threat_shield:
+            self.kernel.partial_shield = True
+        self.shield_share = float(share)
 
     def _uniform(self, *shape: int) -> Tensor:
         return torch.rand(*shape, generator=self.generator, device=self.device)
@@ -171,8 +184,10 @@ class UAVSwarmEnv:
         if threats:
             s["threat_pos"][..., idx] = torch.stack(threats, 1)
         # Drawn only with a share below 1, so that every other config spawns as it did.
-        if c.threat_shield and c.shield_share < 1.0:
-            s["shield_on"][idx] = self._uniform(n) < c.shield_share
+        if c.threat_shield and self.shield_share < 1.0:
+            s["shield_on"][idx] = self._uniform(n) < self.shield_share
+        elif self.kernel.partial_shield:
+            s["shield_on"][idx] = True
         self._begin(idx)
 
     def _begin(self, idx: Tensor) -> None:

@@ -112,6 +112,9 @@ class StepKernel:
         not_self[self.rows, K + self.rows] = False
         self.not_self = not_self[..., None]  # (N, K + N, 1)
         self.lanes = rng.lane_offsets(4 * M, device)
+        #: Whether some episodes fly without threat_shield (shield_on), from the config's
+        #: shield_share or once a curriculum lowers the env's share.
+        self.partial_shield = c.threat_shield and c.shield_share < 1.0
 
     def compile(self) -> None:
         """Fuse each stage of the step with ``torch.compile``. The stages stay separate graphs
@@ -285,7 +288,7 @@ class StepKernel:
         cut = cut | stay
         # A slid move's share of the length flown; a stopped one's keep, 0 where it stayed.
         keep = share_flown(pos, moved, shielded) if c.shield_slide else torch.where(stay, 0.0, keep)
-        if c.shield_share < 1.0:  # the episodes that drew no shield fly as they would
+        if self.partial_shield:  # the episodes that drew no shield fly as they would
             shielded = torch.where(s["shield_on"], shielded, moved)
             keep = torch.where(s["shield_on"], keep, 1.0)
             cut = cut & s["shield_on"]

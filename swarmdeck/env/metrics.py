@@ -21,6 +21,9 @@ METRICS: dict[str, str] = {
     "a flight through a zone.",
     "shield_steps": "Shield interventions: the UAV-steps at which threat_shield cut a UAV's "
     "move short to keep it out of a threat zone; 0 without the shield.",
+    "shielded": "1 if threat_shield acted in the episode, else 0: each episode draws it with "
+    "probability shield_share (or the share a training curriculum, shield_fade, has lowered "
+    "it to); 0 without the shield.",
     "separation_steps": "Separation interventions: the UAV-steps at which uav_separation cut "
     "a UAV's move short to keep it out of contact with a teammate; 0 without it.",
     "uav_conflicts": "UAV-UAV conflicts: the number of times two UAVs came into contact "
@@ -72,6 +75,7 @@ def episode_metrics(state: dict[str, Tensor], config: EnvConfig) -> dict[str, Te
         "tec": state["ep_tec"].clone(),
         "zone_steps": state["ep_zone_steps"].clone(),
         "shield_steps": state["ep_shield_steps"].clone(),
+        "shielded": (state["shield_on"] & c.threat_shield).to(torch.float32),
         "separation_steps": state["ep_separation_steps"].clone(),
         "uav_conflicts": state["ep_uav_conflicts"].clone(),
         "early_warnings": state["ep_early_warnings"].clone(),

@@ -121,6 +121,7 @@ def test_smoke_run_through_the_command_line(
     [
         *((algo, {}) for algo in sorted(LEARNERS)),
         ("maddpg", {"zone_penalty_ramp": 0.5}),
+        ("maddpg", {"threat_shield": True, "shield_fade": 0.75}),
         ("cmd-maddpg", {"zone_replay_share": 0.25}),
         ("cmd-maddpg", {"shared_actor": True}),
         ("cmd-maddpg", {"shared_critic": True, "zone_critic": True, "priority_replay": 0.6}),

@@ -117,6 +117,8 @@ BAD_CONFIGS = [
     ({"n_envs": -4}, "n_envs"),
     ({"no_such_field": 1}, "no_such_field"),
     ({"reward_mode": "selfish"}, "reward_mode"),
+    ({"shield_fade": 0.5}, "shield_fade"),  # needs the environment's threat_shield
+    ({"shield_imitation": 1.0}, "shield_imitation"),
     ({"episodes": 9_000_000, "max_steps": 500}, "episodes"),  # over the cost quota
 ]
 
