@@ -163,14 +163,6 @@ def ramp(progress: float, fraction: float) -> float:
     return min(progress / fraction, 1.0)
 
 
-def fade(progress: float, fraction: float) -> float:
-    """A weight held at 1, then falling linearly to 0 over the last ``fraction`` of the
-    training's progress [0, 1]; always 1 when ``fraction`` is 0."""
-    if fraction <= 0:
-        return 1.0
-    return min(max((1.0 - progress) / fraction, 0.0), 1.0)
-
-
 def exploration_std(start: float, end: float, decay_fraction: float, progress: float) -> float:
     """Linear schedule of the Gaussian exploration noise over the training's progress [0, 1]."""
     return start + (end - start) * ramp(progress, decay_fraction)
