@@ -30,7 +30,7 @@ class ConfigError(ValueError):
         return [{"loc": ["body", *self.loc], "msg": self.message, "type": "value_error"}]
 
 
-_FIELD_PREFIX = re.compile(r"^\w+\.(\w+):")
+_FIELD_PREFIX = re.compile(r"^(?:\w+\.)?(\w+):")
 
 
 def resolve(
@@ -66,8 +66,10 @@ def resolve(
         env_config = scenario_config(scenario, **{**env_overrides, **algo_config.env_overrides()})
         check_pairing(algo_config, env_config)
     except ValueError as error:
+        # "Owner.field: ..." (a field's own check) or "field: ..." (a rule across fields).
         match = _FIELD_PREFIX.match(str(error))
-        loc = (*where, "config", match.group(1)) if match else (*where, "config")
+        named = match is not None and match.group(1) in owners
+        loc = (*where, "config", match.group(1)) if match and named else (*where, "config")
         raise ConfigError(loc, str(error)) from None
     cost = float(algo_config.episodes) * env_config.max_steps * env_config.n_uavs
     if cost > max_cost:

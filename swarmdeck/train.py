@@ -19,7 +19,8 @@ from typing import Any, Protocol
 
 import torch
 
-from swarmdeck.algos import LEARNERS, learner_config
+from swarmdeck.algos import LEARNERS, learner_config, planner_imitation
+from swarmdeck.algos.classical import ClassicalPlanner
 from swarmdeck.algos.common import exploration_std, ramp
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.allocator import keep_freed_memory
@@ -183,8 +184,12 @@ def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str
     )
     episodes, transitions, elapsed = 0, 0, 0.0
     learner.begin(env.n_envs)
+    # planner_imitation: the classical planner chooses a move beside the policy each step.
+    teacher = planner_imitation.teacher(env.config) if c.planner_imitation > 0 else None
     if resume and (spec.out / CHECKPOINT).exists():
-        episodes, transitions, elapsed = load_checkpoint(spec.out / CHECKPOINT, learner, env)
+        episodes, transitions, elapsed = load_checkpoint(
+            spec.out / CHECKPOINT, learner, env, teacher
+        )
         reporter.resumed(episodes)
     next_checkpoint = (episodes // c.checkpoint_every + 1) * c.checkpoint_every
     last_checkpoint = (episodes, transitions)  # what the checkpoint on disk holds, if any
@@ -201,8 +206,9 @@ def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str
             fade = ramp(1.0 - episodes / c.episodes, c.shield_fade)
             env.set_shield_share(env.config.shield_share * fade)
         actions = learner.act(obs, std)
+        taught = teacher.act(env) if teacher is not None else None
         out = env.step(actions)
-        learner.store(obs, actions, out)
+        learner.store(obs, actions, out, taught)
         transitions += env.n_envs
         if transitions >= c.warmup_transitions and learner.buffer.size >= c.batch_size:
             for _ in range(c.updates_per_iteration):
@@ -241,6 +247,7 @@ def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str
                     episodes,
                     transitions,
                     time.perf_counter() - started,
+                    teacher,
                 )
                 reporter.checkpoint(episodes, path)
                 last_checkpoint = (episodes, transitions)
@@ -253,7 +260,9 @@ def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str
         and last_checkpoint != (episodes, transitions)
     ):
         # Mid-episode is fine: the envs' and the learner's whole state is in it.
-        path = save_checkpoint(spec.out / CHECKPOINT, learner, env, episodes, transitions, wall)
+        path = save_checkpoint(
+            spec.out / CHECKPOINT, learner, env, episodes, transitions, wall, teacher
+        )
         reporter.checkpoint(episodes, path)
     return {
         "episodes": episodes,
@@ -265,14 +274,22 @@ def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str
 
 
 def save_checkpoint(
-    path: Path, learner: MADDPG, env: UAVSwarmEnv, episodes: int, transitions: int, elapsed: float
+    path: Path,
+    learner: MADDPG,
+    env: UAVSwarmEnv,
+    episodes: int,
+    transitions: int,
+    elapsed: float,
+    teacher: ClassicalPlanner | None = None,
 ) -> Path:
-    """Learner, replay, env state and counters: enough to resume exactly."""
+    """Learner, replay, env state, the demonstrating planner's memory (``planner_imitation``)
+    and counters: enough to resume exactly."""
     tmp = path.with_suffix(".tmp")
     torch.save(
         {
             "learner": learner.state_dict(with_replay=True),
             "acting": learner.acting_state(),
+            **({"teacher": teacher.state_dict()} if teacher is not None else {}),
             "env_state": {k: v.clone() for k, v in env.state.items()},
             "env_generator": env.generator.get_state(),
             "env_obs": env.obs.clone(),
@@ -297,7 +314,9 @@ def drop_replay(path: Path) -> None:
     tmp.replace(path)
 
 
-def load_checkpoint(path: Path, learner: MADDPG, env: UAVSwarmEnv) -> tuple[int, int, float]:
+def load_checkpoint(
+    path: Path, learner: MADDPG, env: UAVSwarmEnv, teacher: ClassicalPlanner | None = None
+) -> tuple[int, int, float]:
     """Restore a checkpoint written by ``save_checkpoint`` (tensors only: weights_only).
     Memory-mapped, so that the replay is read into its ring without a second copy."""
     state = torch.load(path, map_location=learner.device, weights_only=True, mmap=True)
@@ -305,6 +324,8 @@ def load_checkpoint(path: Path, learner: MADDPG, env: UAVSwarmEnv) -> tuple[int,
     # What is kept as it was loaded (not copied into tensors of our own) is cloned off the
     # mapped file, which the next checkpoint replaces.
     learner.load_acting_state({k: v.clone() for k, v in state["acting"].items()})
+    if teacher is not None and "teacher" in state:  # (it clones off the mapped file)
+        teacher.load_state_dict(state["teacher"])
     env.state = {k: v.clone() for k, v in state["env_state"].items()}
     for name in ACCUMULATORS:  # a counter newer than the checkpoint starts its episodes at 0
         if name not in env.state:

@@ -170,6 +170,21 @@ class ClassicalPlanner:
         self._assignment = self._cols = self._last_t = None
         self._prev_target = self._velocity = self._side = self._duals = None
 
+    #: What the planner keeps between calls (each a tensor, or None before it first acts).
+    MEMORY = ("_assignment", "_cols", "_last_t", "_prev_target", "_velocity", "_side", "_duals")
+
+    def state_dict(self) -> dict[str, Tensor]:
+        """What it keeps between calls (its memory of each environment), for checkpoints."""
+        state = {name: getattr(self, name) for name in self.MEMORY}
+        kept = {name: value.clone() for name, value in state.items() if value is not None}
+        return {**kept, "switches": self.switches.clone()}
+
+    def load_state_dict(self, state: dict[str, Tensor]) -> None:
+        """Restore what ``state_dict`` returned: the next ``act`` continues as this one's."""
+        for name in self.MEMORY:
+            setattr(self, name, state[name].clone() if name in state else None)
+        self.switches = state["switches"].clone()
+
     def _detour_side(
         self, view: Perception, away: Tensor, to_goal: Tensor, near: Tensor, fresh: Tensor
     ) -> Tensor:

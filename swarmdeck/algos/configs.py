@@ -219,6 +219,26 @@ class MaddpgConfig:
         "speed+turn: both. turn and speed+turn need shield_imitation > 0.",
         choices=("speed", "turn", "speed+turn"),
     )
+    planner_imitation: float = spec(
+        0.0,
+        "Weight of an actor loss that teaches the actors the classical planner's moves "
+        "(learning from a demonstrator, as DDPGfD does; not the paper's method). In "
+        "training, the classical planner with its defaults (incomplete information, the "
+        "learners' own) chooses a move for every UAV at every step beside the policy; the "
+        "replay stores it with the move flown, which stays the policy's (with its "
+        "exploration noise). The loss is the squared distance of each actor's fresh action "
+        "to the planner's on the sampled transitions (with planner_imitation_filter, only "
+        "where the UAV's critic values the planner's move above the actor's). 0: none.",
+        lo=0.0,
+        hi=1e4,
+    )
+    planner_imitation_filter: bool = spec(
+        True,
+        "The Q-filter of planner_imitation (Nair et al. 2018): teach the planner's move only "
+        "on the transitions where the UAV's critic, the others' stored actions held, values "
+        "it above the actor's own, so that the policy may leave the planner where it has "
+        "learned better. False: teach it on every sampled transition.",
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
@@ -261,6 +281,12 @@ class MaddpgConfig:
                 f"shield_imitation_of: {self.shield_imitation_of!r} says what shield_imitation "
                 "teaches, and shield_imitation is 0 (nothing is taught); set its weight > 0 "
                 "or leave shield_imitation_of at 'speed'"
+            )
+        if not self.planner_imitation_filter and self.planner_imitation == 0:
+            raise ValueError(
+                "planner_imitation_filter: filters what planner_imitation teaches, and "
+                "planner_imitation is 0 (nothing is taught); set its weight > 0 or leave the "
+                "filter at true"
             )
         if self.shield_imitation > 0 and self.n_step > 1:
             raise ValueError(

@@ -15,7 +15,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from swarmdeck.algos import shield_imitation
+from swarmdeck.algos import planner_imitation, shield_imitation
 from swarmdeck.algos.augment import SymmetryAugment
 from swarmdeck.algos.common import (
     BatchedMLP,
@@ -83,6 +83,8 @@ class MADDPG:
         self.updates = 0
         self.last_actor_loss = 0.0
         """The actor loss of the latest actor step (``policy_delay`` skips some updates')."""
+        self.last_teacher_kept = 1.0
+        """``planner_imitation``: the share of its pairs the Q-filter kept, at that step."""
         self.zone_penalty_scale = 1.0
         """The share of the zone penalties the updates train on (``zone_penalty_ramp``); the
         training loop sets it from its progress."""
@@ -150,6 +152,8 @@ class MADDPG:
             "terminated": (),
             # The zone penalties' share of the reward, kept apart for the curriculum.
             **({"zone_reward": (N,)} if cls.keeps_zone_reward(config) else {}),
+            # planner_imitation: the classical planner's move, beside the move flown.
+            **({"teacher_action": (N, 2)} if config.planner_imitation > 0 else {}),
             # n-step transitions: gamma ** (steps summed), the factor of the bootstrap.
             **({"discount": ()} if config.n_step > 1 else {}),
         }
@@ -210,13 +214,20 @@ class MADDPG:
     def after_step(self, out: StepOutput) -> None:
         """Keep the acting state current when acting without storing (evaluation)."""
 
-    def store(self, obs: Tensor, actions: Tensor, out: StepOutput) -> None:
+    def store(
+        self, obs: Tensor, actions: Tensor, out: StepOutput, taught: Tensor | None = None
+    ) -> None:
         """Add the batch of transitions that ``out`` ended to the replay (and keep the acting
-        state current, as ``after_step`` does)."""
+        state current, as ``after_step`` does); ``taught`` (B, N, 2): the planner's moves
+        for ``obs``, which ``planner_imitation`` needs."""
         flags = None
         if self.config.zone_replay_share > 0:  # some UAV paid a zone term (both are <= 0)
             flags = (zone_terms(out.reward_terms) != 0).any(1)
         batch = self.transition(obs, actions, out)
+        if self.config.planner_imitation > 0:
+            if taught is None:
+                raise ValueError("planner_imitation: store() needs the planner's moves (taught)")
+            batch["teacher_action"] = taught
         if self.window is not None:
             ready = self.window.push(batch, out.done, flags)
             if ready is None:
@@ -332,6 +343,7 @@ class MADDPG:
             "critic_loss": squared.detach().mean(-1).sum().item() / K,  # per critic
             "actor_loss": self.last_actor_loss,
             "q_mean": q.detach()[:N].mean().item(),
+            **({"teacher_kept": self.last_teacher_kept} if c.planner_imitation > 0 else {}),
         }
 
     def lowered(self) -> contextlib.AbstractContextManager[None]:
@@ -378,13 +390,20 @@ class MADDPG:
             # Each agent's critic sees its own fresh action and the others' stored actions.
             logits = self.actor_logits(self.actor, batch, nxt=False)  # (N, b, 2)
             fresh = torch.tanh(logits)
-            actor_q = self.q_with_own_action(stored_in, fresh, batch["action"], own=stored_own)
-            if self.zone_q is not None:  # the zones' value, at the curriculum's current share
-                zone_q = self.q_with_own_action(
-                    stored_in, fresh, batch["action"], self.zone_q, stored_own
-                )
-                actor_q = actor_q + self.zone_penalty_scale * zone_q
+            actor_q = self.own_action_value(batch, stored_in, fresh, stored_own)
         per_agent = -actor_q.mean(1) + c.action_reg * logits.square().mean((1, 2))  # (N,)
+        if c.planner_imitation > 0:
+            taught, keep = batch["teacher_action"], None
+            if c.planner_imitation_filter:  # the Q-filter: where the critic prefers the planner
+                with torch.no_grad(), self.lowered():
+                    taught_q = self.own_action_value(
+                        batch, stored_in, taught.transpose(0, 1), stored_own
+                    )
+                    keep = taught_q > actor_q.detach()
+            self.last_teacher_kept = planner_imitation.kept_share(keep)
+            per_agent = per_agent + c.planner_imitation * planner_imitation.planner_gap(
+                fresh, taught, keep
+            )
         if c.shield_imitation > 0:
             weight = c.shield_imitation
             if c.shield_imitation_ramp:
@@ -399,6 +418,23 @@ class MADDPG:
         clip_grad_per_agent(self.actor, c.grad_clip)
         self.actor_opt.step()
         return per_agent.mean().item()
+
+    def own_action_value(
+        self,
+        batch: dict[str, Tensor],
+        stored_in: Tensor,
+        actions: Tensor,
+        stored_own: Tensor | None = None,
+    ) -> Tensor:
+        """(N, b) what the actor follows: each critic on the stored joint input with its own
+        agent's action replaced (``actions`` (N, b, 2)), plus, with ``zone_critic``, the
+        zones' value at the curriculum's current share."""
+        stored = batch["action"]
+        q = self.q_with_own_action(stored_in, actions, stored, own=stored_own)
+        if self.zone_q is not None:
+            zone_q = self.q_with_own_action(stored_in, actions, stored, self.zone_q, stored_own)
+            q = q + self.zone_penalty_scale * zone_q
+        return q
 
     def q_with_own_action(
         self,

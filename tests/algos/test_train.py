@@ -124,6 +124,7 @@ def test_smoke_run_through_the_command_line(
         ("maddpg", {"threat_shield": True, "shield_fade": 0.75}),
         ("cmd-maddpg", {"zone_replay_share": 0.25}),
         ("cmd-maddpg", {"shared_actor": True}),
+        ("cmd-maddpg", {"planner_imitation": 1.0}),  # the planner's memory is checkpointed
         ("cmd-maddpg", {"shared_critic": True, "zone_critic": True, "priority_replay": 0.6}),
         # TD3's options with n-step targets (whose window the checkpoint must keep)
         # (and prioritized replay, whose priorities the checkpoint must keep).

@@ -119,6 +119,9 @@ BAD_CONFIGS = [
     ({"reward_mode": "selfish"}, "reward_mode"),
     ({"shield_fade": 0.5}, "shield_fade"),  # needs the environment's threat_shield
     ({"shield_imitation": 1.0}, "shield_imitation"),
+    ({"planner_imitation": -1.0}, "planner_imitation"),
+    ({"planner_imitation_filter": False}, "planner_imitation_filter"),  # needs a weight
+    ({"shared_critic": True, "twin_critics": True}, "shared_critic"),  # a rule across fields
     ({"episodes": 9_000_000, "max_steps": 500}, "episodes"),  # over the cost quota
 ]
 

@@ -1,0 +1,38 @@
+"""``planner_imitation``: an actor loss that teaches the actors the classical planner's moves
+(learning from a demonstrator, as DDPGfD does, with the Q-filter of Nair et al. 2018; not the
+paper's method).
+
+In training the classical planner, with the learners' own incomplete information, chooses a
+move for every UAV at every step beside the policy (``teacher``); the replay stores it with
+the move the policy flew. The loss pulls each actor's fresh action toward the planner's on
+the sampled transitions, where the filter keeps them: where the UAV's critic values the
+planner's move above the actor's. Shapes: N UAVs, b batch.
+"""
+
+import torch
+from torch import Tensor
+
+from swarmdeck.algos.classical import ClassicalPlanner
+from swarmdeck.algos.configs import ClassicalConfig
+from swarmdeck.env.config import EnvConfig
+
+
+def teacher(env_config: EnvConfig) -> ClassicalPlanner:
+    """The planner that demonstrates: its defaults, so the information it has is the UAVs'
+    observations (fuzzy targets, the threat zones in each UAV's sensing range)."""
+    return ClassicalPlanner(ClassicalConfig(), env_config)
+
+
+def planner_gap(fresh: Tensor, taught: Tensor, keep: Tensor | None) -> Tensor:
+    """(N,) the loss per agent: the mean over the batch of the squared distance of each fresh
+    action (``fresh`` (N, b, 2)) to the planner's stored one (``taught`` (b, N, 2)), on the
+    transitions ``keep`` (N, b) holds (all of them when None)."""
+    gap = (fresh - taught.transpose(0, 1)).square().sum(-1)  # (N, b)
+    if keep is not None:
+        gap = gap * keep.to(gap.dtype)
+    return gap.mean(1)
+
+
+def kept_share(keep: Tensor | None) -> float:
+    """The share of (agent, transition) pairs the filter kept (1 without a filter)."""
+    return 1.0 if keep is None else float(torch.count_nonzero(keep)) / keep.numel()

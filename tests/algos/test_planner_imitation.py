@@ -1,0 +1,173 @@
+"""``planner_imitation``: the actors learn from the classical planner's moves (a demonstrator,
+with the Q-filter), and the planner's memory survives a checkpoint."""
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+import torch
+
+from swarmdeck.algos import planner_imitation
+from swarmdeck.algos.configs import MaddpgConfig
+from swarmdeck.algos.maddpg import MADDPG
+from swarmdeck.cli import main
+from swarmdeck.env import make
+from swarmdeck.env.core import UAVSwarmEnv
+
+
+def small(**fields: Any) -> MaddpgConfig:
+    return MaddpgConfig(
+        n_envs=16, batch_size=64, hidden=32, buffer_size=4096, actor_lr=1e-2, **fields
+    )
+
+
+def fill(learner: MADDPG, env: UAVSwarmEnv, steps: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """Act and store as the training loop does, the planner choosing beside the policy;
+    returns each step's (policy actions, planner actions)."""
+    teacher = planner_imitation.teacher(env.config)
+    seen = []
+    obs = env.obs
+    for _ in range(steps):
+        actions = learner.act(obs, noise_std=0.3)
+        taught = teacher.act(env)
+        out = env.step(actions)
+        learner.store(obs, actions, out, taught)
+        seen.append((actions, taught))
+        obs = out.obs
+    return seen
+
+
+def test_the_planners_memory_survives_a_round_trip() -> None:
+    env = make("3a2o", n_envs=8, seed=1, max_steps=30)
+    planner = planner_imitation.teacher(env.config)
+    for _ in range(12):
+        env.step(planner.act(env))
+    saved, obs = planner.state_dict(), env.obs.clone()
+    env_state = {k: v.clone() for k, v in env.state.items()}
+    noise = env.generator.get_state()
+    ahead = []
+    for _ in range(25):  # across episode ends (30 steps each)
+        actions = planner.act(env)
+        ahead.append(actions)
+        env.step(actions)
+    for memory in (saved, None):
+        env.state = {k: v.clone() for k, v in env_state.items()}
+        env._obs = obs.clone()
+        env.generator.set_state(noise)
+        again = planner_imitation.teacher(env.config)
+        if memory is not None:
+            again.load_state_dict(memory)
+        replayed = []
+        for actions in ahead:  # along the same flight
+            replayed.append(again.act(env))
+            env.step(actions)
+        same = [torch.equal(r, a) for r, a in zip(replayed, ahead, strict=True)]
+        if memory is not None:
+            assert all(same)
+        else:  # a planner without that memory chooses otherwise somewhere
+            assert not all(same)
+
+
+def test_the_replay_stores_the_planners_move_beside_the_move_flown() -> None:
+    env = make("3a2o", n_envs=16, seed=2)
+    learner = MADDPG(small(planner_imitation=1.0), env.config, seed=0)
+    seen = fill(learner, env, 5)
+    stored = learner.buffer.sample(learner.buffer.size, torch.Generator().manual_seed(0))
+    flown = torch.cat([a for a, _ in seen])
+    taught = torch.cat([t for _, t in seen])
+    # Every stored (move flown, planner's move) pair is one of the steps' pairs, in a row.
+    pairs = {
+        tuple(torch.cat((a, t)).flatten().tolist()) for a, t in zip(flown, taught, strict=True)
+    }
+    for a, t in zip(stored["action"], stored["teacher_action"], strict=True):
+        assert tuple(torch.cat((a, t)).flatten().tolist()) in pairs
+    assert not torch.allclose(flown, taught)  # the policy flew; the planner only chose
+
+
+def test_without_the_field_nothing_of_the_planner_is_stored() -> None:
+    env = make("3a2o", n_envs=4, seed=2)
+    learner = MADDPG(small(), env.config, seed=0)
+    assert "teacher_action" not in learner.replay_specs(learner.config, env.config)
+
+
+def test_storing_without_the_planners_moves_is_refused_naming_the_field() -> None:
+    env = make("3a2o", n_envs=4, seed=2)
+    learner = MADDPG(small(planner_imitation=1.0), env.config, seed=0)
+    actions = learner.act(env.obs)
+    with pytest.raises(ValueError, match="planner_imitation"):
+        learner.store(env.obs, actions, env.step(actions))
+
+
+@torch.no_grad()
+def gap_to_planner(learner: MADDPG) -> float:
+    batch = learner.buffer.sample(1024, torch.Generator().manual_seed(9))
+    fresh = torch.tanh(learner.actor_logits(learner.actor, batch, nxt=False))
+    return float(planner_imitation.planner_gap(fresh, batch["teacher_action"], None).mean())
+
+
+@pytest.mark.parametrize("weight", [1e-9, 20.0])
+def test_the_loss_pulls_the_actors_toward_the_planner(weight: float) -> None:
+    env = make("3a2o", n_envs=16, seed=4)
+    config = small(planner_imitation=weight, planner_imitation_filter=False)
+    learner = MADDPG(config, env.config, seed=0)
+    fill(learner, env, 40)
+    before = gap_to_planner(learner)
+    for _ in range(60):
+        result = learner.update()
+    after = gap_to_planner(learner)
+    assert result["teacher_kept"] == 1.0  # no filter: every pair taught
+    if weight > 1:
+        assert after < 0.4 * before  # (measured: 1.59 -> 0.38)
+    else:  # (next to nothing) the critic alone does not lead the actors to the planner
+        assert after > 0.8 * before  # (measured: 1.59 -> 3.07)
+
+
+def test_the_filter_teaches_nothing_where_the_critic_ties() -> None:
+    learners = []
+    for use_filter in (True, False):
+        env = make("3a2o", n_envs=16, seed=4)
+        config = small(planner_imitation=20.0, planner_imitation_filter=use_filter)
+        learner = MADDPG(config, env.config, seed=0)
+        fill(learner, env, 10)
+        for p in learner.critic.parameters():  # a critic that values every action at 0
+            p.data.zero_()
+        learners.append(learner)
+    filtered, free = (learner._actor_step(*stored_inputs(learner)) for learner in learners)
+    assert learners[0].last_teacher_kept == 0.0  # the planner's move is never rated above
+    assert learners[1].last_teacher_kept == 1.0
+    assert free > filtered  # the unfiltered loss holds the gap to the planner
+
+
+def stored_inputs(learner: MADDPG) -> tuple[dict[str, torch.Tensor], torch.Tensor, None]:
+    batch = learner.buffer.sample(64, torch.Generator().manual_seed(1))
+    b = batch["obs"].shape[0]
+    joint = learner._critic_input(batch["obs"].reshape(b, -1), batch["action"].reshape(b, -1), None)
+    return batch, joint, None
+
+
+def test_a_run_reports_what_the_filter_kept(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    argv = [
+        "train", "--algo", "cmd-maddpg", "--episodes", "24", "--seed", "1", "--out", str(out),
+        "--set", "planner_imitation=1", "--set", "n_envs=8", "--set", "max_steps=20",
+        "--set", "warmup_transitions=64", "--set", "batch_size=32", "--set", "hidden=16",
+    ]  # fmt: skip
+    assert main(argv) == 0
+    lines = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    kept = [line["teacher_kept"] for line in lines if "teacher_kept" in line]
+    assert kept
+    assert all(0.0 <= k <= 1.0 for k in kept)
+
+
+@pytest.mark.parametrize(
+    ("value", "field"),
+    [("planner_imitation=-1", "planner_imitation"), ("planner_imitation_filter=false", "filter")],
+)
+def test_bad_values_are_refused_naming_the_field(
+    value: str, field: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    assert main(["train", "--algo", "maddpg", "--out", str(out), "--set", value]) != 0
+    assert field in capsys.readouterr().err
+    assert not out.exists()
