@@ -72,12 +72,15 @@ class SymmetryAugment:
         return element, keys.argsort(1)
 
     def __call__(self, batch: dict[str, Tensor], generator: torch.Generator) -> dict[str, Tensor]:
-        """A copy of ``batch`` with ``obs``, ``next_obs`` and ``action`` rewritten."""
+        """A copy of ``batch`` with ``obs``, ``next_obs`` and ``action`` rewritten (and the
+        planner's move, ``teacher_action``, where ``planner_imitation`` stores it)."""
         element, order = self.draw(batch["obs"].shape[0], generator)
         out = dict(batch)
         for name in ("obs", "next_obs"):
             out[name] = self.observation(batch[name], element, order)
-        out["action"] = self.action(batch["action"], element)
+        for name in ("action", "teacher_action"):
+            if name in batch:
+                out[name] = self.action(batch[name], element)
         return out
 
     def observation(self, obs: Tensor, element: Tensor, order: Tensor) -> Tensor:

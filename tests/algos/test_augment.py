@@ -12,7 +12,7 @@ from swarmdeck.algos.augment import D4, SymmetryAugment
 from swarmdeck.env import scenario_config
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import UAVSwarmEnv
-from swarmdeck.env.dynamics import HEADINGS
+from swarmdeck.env.dynamics import HEADINGS, obs_dim
 from tests.algos.rollout import explore_and_store
 
 B = 64
@@ -152,3 +152,16 @@ def test_cmd_maddpg_refuses_it_naming_the_field() -> None:
     with pytest.raises(ValueError, match="symmetry_augment"):
         CONFIGS["cmd-maddpg"](symmetry_augment=True)
     assert CONFIGS["maddpg"](symmetry_augment=True).symmetry_augment
+
+
+def test_the_planners_stored_move_is_rewritten_as_the_move_flown() -> None:
+    config = world_config(ego=False)
+    augment = SymmetryAugment(config, torch.device("cpu"))
+    obs = torch.randn(B, 3, obs_dim(config))
+    move, taught = torch.rand(2, B, 3, 2) * 2 - 1
+    batch = {"obs": obs, "next_obs": obs, "action": move, "teacher_action": taught}
+    out = augment(batch, torch.Generator().manual_seed(0))
+    element, _ = augment.draw(B, torch.Generator().manual_seed(0))  # the same draw
+    torch.testing.assert_close(out["action"], augment.action(move, element))
+    torch.testing.assert_close(out["teacher_action"], augment.action(taught, element))
+    assert not torch.equal(out["teacher_action"], taught)  # the reflections flipped turns
