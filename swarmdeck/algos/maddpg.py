@@ -9,7 +9,6 @@ extra input, and what the replay stores.
 
 import contextlib
 import copy
-import math
 from typing import Any
 
 import torch
@@ -25,7 +24,8 @@ from swarmdeck.algos.common import (
     soft_update,
 )
 from swarmdeck.algos.configs import MaddpgConfig, check_pairing
-from swarmdeck.algos.replay import ReplayBuffer, SuccessorStore
+from swarmdeck.algos.own_action import q_with_own_action
+from swarmdeck.algos.replay import ReplayBuffer
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.core import StepOutput
 from swarmdeck.env.dynamics import obs_dim, weighted_reward
@@ -173,20 +173,14 @@ class MADDPG:
 
     @classmethod
     def replay_bytes(cls, config: MaddpgConfig, env_config: EnvConfig) -> int:
-        """The replay's memory at ``config.buffer_size`` transitions, allocated up front
-        (with the successor stores' first room for spilled next values)."""
-        specs = cls.replay_specs(config, env_config)
-        successors = cls.successors(config)
-        unstored = {following for _, following in successors}
-        per_transition = 4 * sum(
-            math.prod(shape) for name, shape in specs.items() if name not in unstored
+        """The replay's memory at ``config.buffer_size`` transitions, allocated up front."""
+        return ReplayBuffer.allocated_bytes(
+            config.buffer_size,
+            cls.replay_specs(config, env_config),
+            flagged=config.zone_replay_share > 0,
+            prioritized=config.priority_replay > 0,
+            successors=cls.successors(config),
         )
-        flag_ring = 8 if config.zone_replay_share > 0 else 0  # int64 positions of flagged ones
-        priority = 4 if config.priority_replay > 0 else 0
-        total = config.buffer_size * (per_transition + flag_ring + priority)
-        for _, following in successors:
-            total += SuccessorStore.allocated_bytes(config.buffer_size, specs[following])
-        return total
 
     # ----------------------------------------------------------------------- acting
     def begin(self, n_envs: int) -> None:
@@ -429,52 +423,11 @@ class MADDPG:
         """(N, b) what the actor follows: each critic on the stored joint input with its own
         agent's action replaced (``actions`` (N, b, 2)), plus, with ``zone_critic``, the
         zones' value at the curriculum's current share."""
-        stored = batch["action"]
-        q = self.q_with_own_action(stored_in, actions, stored, own=stored_own)
+        stored, D = batch["action"], self.obs_dim
+        q = q_with_own_action(self.critic, stored_in, actions, stored, D, stored_own)
         if self.zone_q is not None:
-            zone_q = self.q_with_own_action(stored_in, actions, stored, self.zone_q, stored_own)
+            zone_q = q_with_own_action(self.zone_q, stored_in, actions, stored, D, stored_own)
             q = q + self.zone_penalty_scale * zone_q
-        return q
-
-    def q_with_own_action(
-        self,
-        stored_in: Tensor,
-        fresh: Tensor,
-        stored: Tensor,
-        critic: BatchedMLP | None = None,
-        own: Tensor | None = None,
-    ) -> Tensor:
-        """(N, b) every critic i (of ``critic``, by default the critics) on the stored joint
-        input (b, In) with agent i's action replaced by its fresh one (``fresh`` (N, b, 2),
-        ``stored`` (b, N, 2)).
-
-        The critics' first layer is linear, so agent i's pre-activation is that of the stored
-        input plus (fresh_i - stored_i) through the two weight rows of its own action: the
-        large joint part is computed once, without a graph, and no per-agent copy of the joint
-        input is built. Gradients reach ``fresh`` only; the critics' weights get none, as the
-        actors' step must not move them. With twin critics, agent i's first critic (row i).
-        A shared critic also reads each UAV's own input (``own``, (N, b, D + 2), as
-        ``own_input`` makes it), whose action part moves with the fresh action as well.
-        """
-        net = self.critic if critic is None else critic
-        entry, *rest = net.linears()
-        N, D = self.n_agents, self.obs_dim
-        agents = torch.arange(N, device=self.device)
-        with torch.no_grad():
-            pre = entry(stored_in, first=True, agents=N)
-            rows = N * D + 2 * agents[:, None] + torch.arange(2, device=self.device)
-            stack: Tensor = entry.weight
-            if stack.shape[0] == 1:  # a shared critic's one weight, as every agent's (a view)
-                stack = stack.expand(N, -1, -1)
-            action_rows = stack[agents[:, None], rows]  # (N, 2, H): agent i's action rows
-            if own is not None:
-                pre = pre + net.own_product(own)
-                assert net.own_weight is not None
-                action_rows = action_rows + net.own_weight[:, D:]  # + the own input's (1, 2, H)
-        x = pre + torch.bmm(fresh - stored.transpose(0, 1), action_rows)
-        for layer in rest:
-            x = layer(torch.relu(x), first=True, detached=True)
-        q: Tensor = x[..., 0]
         return q
 
     @torch.no_grad()

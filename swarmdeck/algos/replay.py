@@ -13,7 +13,7 @@ PRIORITY_EPS = 1e-3
 SPILL_SHARE = 16
 """A ``SuccessorStore`` starts with room for the next values of 1 in ``SPILL_SHARE``
 transitions (those that ended an episode, mostly): episodes of 16 steps or more on average
-never make it grow. ``MADDPG.replay_bytes`` counts that room."""
+never make it grow. ``ReplayBuffer.allocated_bytes`` counts that room."""
 
 
 def stale_prefix(ids: Tensor, first: int, live: int, overwritten: int, oldest_kept: int) -> int:
@@ -247,6 +247,27 @@ class ReplayBuffer:
         self.priorities = torch.zeros(capacity, device=device) if priority_exponent > 0 else None
         """Each row's p_i = (|TD error| + eps)^α (prioritized replay only)."""
         self.max_priority = 1.0
+
+    @staticmethod
+    def allocated_bytes(
+        capacity: int,
+        specs: dict[str, tuple[int, ...]],
+        flagged: bool = False,
+        prioritized: bool = False,
+        successors: Sequence[tuple[str, str]] = (),
+    ) -> int:
+        """What ``nbytes`` is right after construction with these arguments (``flagged``:
+        a ``flagged_share`` > 0, ``prioritized``: a ``priority_exponent`` > 0), counted
+        without allocating: the table, the flags' int64 and the priorities' float32 rings,
+        and the successor stores' first room."""
+        kept_apart = {following for _, following in successors}
+        width = sum(math.prod(shape) for name, shape in specs.items() if name not in kept_apart)
+        per_row = 4 * width + (8 if flagged else 0) + (4 if prioritized else 0)
+        stores = sum(
+            SuccessorStore.allocated_bytes(capacity, specs[following])
+            for _, following in successors
+        )
+        return capacity * per_row + stores
 
     @property
     def nbytes(self) -> int:

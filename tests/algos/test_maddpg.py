@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from swarmdeck.algos import CONFIGS, LEARNERS
+from swarmdeck.algos.own_action import q_with_own_action
 from swarmdeck.env import make, scenario_config
 
 
@@ -52,7 +53,7 @@ def test_actor_q_equals_the_critic_on_the_joint_input_with_the_own_action_replac
 
     own = learner.own_input(batch["obs"], batch["action"])
     assert (own is not None) == shared_critic
-    q = learner.q_with_own_action(stored_in, fresh, batch["action"], own=own)
+    q = q_with_own_action(learner.critic, stored_in, fresh, batch["action"], learner.obs_dim, own)
     (grad,) = torch.autograd.grad(q.sum(), fresh, retain_graph=True)
     torch.testing.assert_close(q, expected, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(grad, expected_grad, rtol=1e-5, atol=1e-6)
@@ -62,7 +63,7 @@ def test_actor_q_equals_the_critic_on_the_joint_input_with_the_own_action_replac
     assert first_grad[1:].abs().sum() == 0
 
     # The critics' weights are outside the graph: the actors' step cannot move them.
-    q = learner.q_with_own_action(stored_in, fresh, batch["action"], own=own)
+    q = q_with_own_action(learner.critic, stored_in, fresh, batch["action"], learner.obs_dim, own)
     params = list(learner.critic.parameters())
     assert all(g is None for g in torch.autograd.grad(q.sum(), params, allow_unused=True))
 

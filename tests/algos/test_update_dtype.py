@@ -7,6 +7,7 @@ import torch
 
 from swarmdeck.algos import CONFIGS, LEARNERS
 from swarmdeck.algos.maddpg import MADDPG
+from swarmdeck.algos.own_action import q_with_own_action
 from swarmdeck.env import make, scenario_config
 from tests.algos.rollout import explore_and_store
 
@@ -72,7 +73,9 @@ def test_only_the_hidden_layers_are_lowered(algo: str) -> None:
         q = learner.critic(joint)
         logits = learner.actor_logits(learner.actor, batch, nxt=False)
         fresh = torch.tanh(logits)
-        actor_q = learner.q_with_own_action(stored_in, fresh, batch["action"])
+        actor_q = q_with_own_action(
+            learner.critic, stored_in, fresh, batch["action"], learner.obs_dim
+        )
     assert hidden.dtype == torch.bfloat16
     assert q.dtype == logits.dtype == actor_q.dtype == torch.float32
     # Outside the update's context the same networks compute in float32 throughout.
