@@ -50,7 +50,9 @@ serve: $(SERVE_STAMP) $(FRONTEND_STAMP)
 
 ## The whole suite: lint, types, tests. Exits non-zero on any failure. One torch thread per
 ## process: the suite runs training subprocesses beside each other on 2 cores, where
-## multi-threaded torch slows down many-fold.
+## multi-threaded torch slows down many-fold. Two pytest processes, each given whole files
+## (a file's module fixtures, such as its Ray cluster or its browser, are set up once): most
+## tests wait on servers and subprocesses, so two share the 2 cores well.
 test: $(STAMP) chromium frontend lint typecheck pytest
 
 lint: $(STAMP)
@@ -60,8 +62,12 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
+## schemathesis's tests call nothing under pytest-xdist (the file refuses to run there).
+SERIAL_TESTS := tests/backend/test_schemathesis.py
+
 pytest: $(STAMP)
-	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2 --dist loadfile --ignore=$(SERIAL_TESTS)
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q $(SERIAL_TESTS)
 
 ## Benchmarks (not tests): install the peers and print the figures.
 bench-env: $(STAMP)

@@ -149,6 +149,9 @@ def test_share_token_of_another_experiment_sees_nothing_of_this_one(client: Test
 
 
 @pytest.mark.slow
+# SQLite only: the limiter refuses before any database read (all but the first 30 guesses),
+# so the 10,000 requests through PostgreSQL would test nothing more, at 45 s of the suite.
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
 def test_ten_thousand_guessed_share_tokens_never_hit_and_are_rate_limited(
     client: TestClient,
 ) -> None:

@@ -1,10 +1,12 @@
 """schemathesis over the whole OpenAPI schema, with and without a token: no 5xx, and every
 response matches the schema."""
 
+import os
 import tempfile
 from pathlib import Path
 from typing import Any
 
+import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
 from schemathesis.specs.openapi.checks import positive_data_acceptance
@@ -12,6 +14,16 @@ from schemathesis.specs.openapi.checks import positive_data_acceptance
 from backend.app import create_app
 from backend.settings import Settings
 from tests.backend.conftest import USER_TOKEN, WORKER_TOKEN
+
+# Under pytest-xdist these tests pass in a tenth of a second having called nothing (one item
+# each instead of one per operation), so this file refuses to run there: `make pytest` runs
+# it in a pytest of its own.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    pytest.fail(
+        "tests/backend/test_schemathesis.py does not run under pytest-xdist (-n): run it "
+        "without -n, as `make pytest` does",
+        pytrace=False,
+    )
 
 # schemathesis collects its tests from a schema loaded at import, so the app is built here,
 # on a throwaway SQLite file (the guess limiter is off: the no-token run guesses on purpose).

@@ -97,10 +97,11 @@ def test_wrong_action_shape_is_refused() -> None:
     "shield",
     [
         {},
-        {"threat_shield": True, "shield_share": 0.5},
-        {"threat_shield": True, "shield_slide": True, "uav_separation": True},
+        # Every optional branch of the step at once (each compile costs 25-60 s of the suite):
+        # the shield drawn per episode, its slide, and the UAVs' separation layer.
+        {"threat_shield": True, "shield_share": 0.5, "shield_slide": True, "uav_separation": True},
     ],
-    ids=["plain", "half-shielded", "separated"],
+    ids=["plain", "half-shielded-sliding-separated"],
 )
 def test_compiled_step_matches_eager_to_float_rounding(shield: dict[str, Any]) -> None:
     eager = rollout(5, steps=30, max_steps=12, **shield)
