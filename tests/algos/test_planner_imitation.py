@@ -146,18 +146,28 @@ def stored_inputs(learner: MADDPG) -> tuple[dict[str, torch.Tensor], torch.Tenso
     return batch, joint, None
 
 
-def test_a_run_reports_what_the_filter_kept(tmp_path: Path) -> None:
-    out = tmp_path / "run"
+def reported_kept(out: Path, *extra: str) -> list[float]:
+    """The ``teacher_kept`` of every episode line of a tiny run with the lesson."""
     argv = [
         "train", "--algo", "cmd-maddpg", "--episodes", "24", "--seed", "1", "--out", str(out),
         "--set", "planner_imitation=1", "--set", "n_envs=8", "--set", "max_steps=20",
         "--set", "warmup_transitions=64", "--set", "batch_size=32", "--set", "hidden=16",
+        *extra,
     ]  # fmt: skip
     assert main(argv) == 0
     lines = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
-    kept = [line["teacher_kept"] for line in lines if "teacher_kept" in line]
+    return [line["teacher_kept"] for line in lines if "teacher_kept" in line]
+
+
+def test_a_run_reports_what_the_filter_kept(tmp_path: Path) -> None:
+    kept = reported_kept(tmp_path / "filtered")
     assert kept
     assert all(0.0 <= k <= 1.0 for k in kept)
+    # The filter refuses some pairs and keeps others; without it every pair is taught.
+    assert any(0.0 < k < 1.0 for k in kept)
+    unfiltered = reported_kept(tmp_path / "unfiltered", "--set", "planner_imitation_filter=false")
+    assert unfiltered
+    assert all(k == 1.0 for k in unfiltered)
 
 
 @pytest.mark.parametrize(

@@ -132,6 +132,25 @@ def test_replay_bytes_counts_the_flag_ring(algo: str) -> None:
     assert buffer.nbytes - without.nbytes == buffer.flag_ids.nbytes == 8 * 1000
 
 
+@pytest.mark.parametrize("flagged", [False, True])
+@pytest.mark.parametrize("prioritized", [False, True])
+@pytest.mark.parametrize("successors", [(), (("obs", "next_obs"),)], ids=["plain", "successor"])
+def test_allocated_bytes_is_what_a_new_ring_holds(
+    flagged: bool, prioritized: bool, successors: tuple[tuple[str, str], ...]
+) -> None:
+    specs = {"obs": (3, 4), "action": (3, 2), "reward": (3,), "next_obs": (3, 4)}
+    buffer = ReplayBuffer(
+        500,
+        specs,
+        torch.device("cpu"),
+        flagged_share=0.1 if flagged else 0.0,
+        priority_exponent=0.6 if prioritized else 0.0,
+        successors=successors,
+    )
+    counted = ReplayBuffer.allocated_bytes(500, specs, flagged, prioritized, successors)
+    assert counted == buffer.nbytes
+
+
 SPECS = {"obs": (2, 3), "action": (2, 2), "done": ()}
 
 
