@@ -21,7 +21,7 @@ import torch
 
 from swarmdeck.algos import LEARNERS, learner_config, planner_imitation
 from swarmdeck.algos.classical import ClassicalPlanner
-from swarmdeck.algos.common import exploration_std, ramp
+from swarmdeck.algos.common import exploration_std, ramp, shield_fade_share
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.allocator import keep_freed_memory
 from swarmdeck.env import make
@@ -202,8 +202,8 @@ def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str
         std = exploration_std(c.noise_start, c.noise_end, c.noise_decay, episodes / c.episodes)
         learner.zone_penalty_scale = ramp(episodes / c.episodes, c.zone_penalty_ramp)
         learner.priority_beta = c.priority_beta + (1.0 - c.priority_beta) * episodes / c.episodes
-        if c.shield_fade > 0:  # the zone ramp run backwards: 1 until the last fraction, then to 0
-            fade = ramp(1.0 - episodes / c.episodes, c.shield_fade)
+        if c.shield_fade > 0:
+            fade = shield_fade_share(episodes / c.episodes, c.shield_fade)
             env.set_shield_share(env.config.shield_share * fade)
         actions = learner.act(obs, std)
         taught = teacher.act(env) if teacher is not None else None

@@ -163,6 +163,13 @@ def ramp(progress: float, fraction: float) -> float:
     return min(progress / fraction, 1.0)
 
 
+def shield_fade_share(progress: float, fraction: float) -> float:
+    """What ``shield_fade`` leaves of the environment's ``shield_share`` at the training's
+    progress [0, 1]: the zone ramp run backwards, 1 until the last ``fraction``, then falling
+    linearly to 0; always 1 when ``fraction`` is 0."""
+    return ramp(1.0 - progress, fraction)
+
+
 def exploration_std(start: float, end: float, decay_fraction: float, progress: float) -> float:
     """Linear schedule of the Gaussian exploration noise over the training's progress [0, 1]."""
     return start + (end - start) * ramp(progress, decay_fraction)

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from swarmdeck.algos.common import ramp
+from swarmdeck.algos.common import shield_fade_share
 from swarmdeck.cli import main
 from swarmdeck.env import make
 from swarmdeck.env.core import UAVSwarmEnv
@@ -14,9 +14,7 @@ from tests.algos.test_train import Recorder, tiny
 
 
 def test_the_fade_holds_then_falls_linearly_to_zero_over_the_last_fraction() -> None:
-    def fade(progress: float, fraction: float) -> float:  # what the training loop computes
-        return ramp(1.0 - progress, fraction)
-
+    fade = shield_fade_share  # the training loop's schedule
     assert [fade(p, 0.5) for p in (0.0, 0.25, 0.5, 0.75, 1.0)] == [1.0, 1.0, 1.0, 0.5, 0.0]
     assert fade(0.9, 0.0) == 1.0  # no fade
     assert fade(0.0, 1.0) == 1.0
