@@ -106,6 +106,14 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_planner_filter(args: argparse.Namespace) -> int:
+    from swarmdeck.planner_filter import describe, planner_filter
+
+    report = planner_filter(Path(args.checkpoint), args.episodes, args.seed, args.noise)
+    print(json.dumps(report) if args.json else describe(report))
+    return 0
+
+
 PLUGINS = "swarmdeck.commands"
 
 
@@ -176,6 +184,18 @@ def main(argv: list[str] | None = None) -> int:
     diag.add_argument("--seed", type=int, default=777)
     diag.add_argument("--json", action="store_true", help="print one JSON object")
     diag.set_defaults(func=cmd_diagnose)
+    pf = sub.add_parser(
+        "planner-filter",
+        help="where near the zones a checkpoint's critic would take the classical planner's move",
+    )
+    pf.add_argument("--checkpoint", required=True, help="a run folder written by swarmdeck train")
+    pf.add_argument("--episodes", type=int, default=200)
+    pf.add_argument("--seed", type=int, default=777)
+    pf.add_argument(
+        "--noise", type=float, default=0.0, help="exploration noise std of the moves flown"
+    )
+    pf.add_argument("--json", action="store_true", help="print one JSON object")
+    pf.set_defaults(func=cmd_planner_filter)
     rep = sub.add_parser(
         "reproduce", help="the paper's comparison -> docs/results.md", add_help=False
     )

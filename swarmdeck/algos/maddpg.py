@@ -276,7 +276,6 @@ class MADDPG:
         if self.augment is not None:
             batch = self.augment(batch, self.generator)
         b = c.batch_size
-        obs_joint = batch["obs"].reshape(b, -1)
         next_joint = batch["next_obs"].reshape(b, -1)
 
         with torch.no_grad(), self.lowered():
@@ -302,10 +301,7 @@ class MADDPG:
             discount = batch.get("discount", c.gamma)
             y = self.training_reward(batch).T + discount * alive * next_q  # (N, b)
 
-        extra = self.critic_extra(batch, nxt=False)
-        taken = batch["action"].reshape(b, -1)
-        stored_in = self._critic_input(obs_joint, taken, extra)
-        stored_own = self.own_input(batch["obs"], batch["action"])
+        stored_in, stored_own = self.stored_inputs(batch)
         with self.lowered():
             q = self.critic(stored_in, stored_own)[..., 0]  # (K, b)
         # (K, b) as (critics per agent, N, b): each agent's critics against its one target.
@@ -388,12 +384,13 @@ class MADDPG:
         per_agent = -actor_q.mean(1) + c.action_reg * logits.square().mean((1, 2))  # (N,)
         if c.planner_imitation > 0:
             taught, keep = batch["teacher_action"], None
-            if c.planner_imitation_filter:  # the Q-filter: where the critic prefers the planner
+            if c.planner_imitation_filter:
                 with torch.no_grad(), self.lowered():
-                    taught_q = self.own_action_value(
-                        batch, stored_in, taught.transpose(0, 1), stored_own
+                    keep = planner_imitation.q_filter(
+                        lambda a: self.own_action_value(batch, stored_in, a, stored_own),
+                        taught,
+                        actor_q.detach(),
                     )
-                    keep = taught_q > actor_q.detach()
             self.last_teacher_kept = planner_imitation.kept_share(keep)
             per_agent = per_agent + c.planner_imitation * planner_imitation.planner_gap(
                 fresh, taught, keep
@@ -434,17 +431,22 @@ class MADDPG:
     def critic_q(self, batch: dict[str, Tensor]) -> Tensor:
         """(N, b) each agent's critic (the first of its two with ``twin_critics``) on the
         stored observations and actions of ``batch``, replay fields as ``transition`` makes."""
+        joint, own = self.stored_inputs(batch)
+        q: Tensor = self.critic(joint, own)[: self.n_agents, :, 0]
+        if self.zone_q is not None:  # the whole reward's value: the two critics' sum
+            q = q + self.zone_q(joint, own)[..., 0]
+        return q
+
+    def stored_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor | None]:
+        """The critics' joint input (b, ...) and own input (``own_input``) on the stored
+        observations and actions of ``batch``."""
         b = batch["obs"].shape[0]
         joint = self._critic_input(
             batch["obs"].reshape(b, -1),
             batch["action"].reshape(b, -1),
             self.critic_extra(batch, nxt=False),
         )
-        own = self.own_input(batch["obs"], batch["action"])
-        q: Tensor = self.critic(joint, own)[: self.n_agents, :, 0]
-        if self.zone_q is not None:  # the whole reward's value: the two critics' sum
-            q = q + self.zone_q(joint, own)[..., 0]
-        return q
+        return joint, self.own_input(batch["obs"], batch["action"])
 
     @staticmethod
     def _critic_input(obs: Tensor, actions: Tensor, extra: Tensor | None) -> Tensor:

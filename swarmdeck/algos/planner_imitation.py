@@ -9,6 +9,8 @@ the sampled transitions, where the filter keeps them: where the UAV's critic val
 planner's move above the actor's. Shapes: N UAVs, b batch.
 """
 
+from collections.abc import Callable
+
 import torch
 from torch import Tensor
 
@@ -21,6 +23,14 @@ def teacher(env_config: EnvConfig) -> ClassicalPlanner:
     """The planner that demonstrates: its defaults, so the information it has is the UAVs'
     observations (fuzzy targets, the threat zones in each UAV's sensing range)."""
     return ClassicalPlanner(ClassicalConfig(), env_config)
+
+
+def q_filter(value: Callable[[Tensor], Tensor], taught: Tensor, actor_q: Tensor) -> Tensor:
+    """(N, b) the Q-filter of ``planner_imitation_filter``: where each UAV's critic values
+    the planner's stored move (``taught`` (b, N, 2)) above the actor's, whose value is
+    ``actor_q`` (N, b). ``value`` maps every UAV's own action (N, b, 2), the others' staying
+    as stored, to what each actor follows (``MADDPG.own_action_value``)."""
+    return value(taught.transpose(0, 1)) > actor_q
 
 
 def planner_gap(fresh: Tensor, taught: Tensor, keep: Tensor | None) -> Tensor:

@@ -139,11 +139,11 @@ def test_the_filter_teaches_nothing_where_the_critic_ties() -> None:
     assert free > filtered  # the unfiltered loss holds the gap to the planner
 
 
-def stored_inputs(learner: MADDPG) -> tuple[dict[str, torch.Tensor], torch.Tensor, None]:
+def stored_inputs(
+    learner: MADDPG,
+) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor | None]:
     batch = learner.buffer.sample(64, torch.Generator().manual_seed(1))
-    b = batch["obs"].shape[0]
-    joint = learner._critic_input(batch["obs"].reshape(b, -1), batch["action"].reshape(b, -1), None)
-    return batch, joint, None
+    return batch, *learner.stored_inputs(batch)
 
 
 def reported_kept(out: Path, *extra: str) -> list[float]:
