@@ -128,6 +128,23 @@ def _plugin(name: str) -> Callable[[list[str]], int] | None:
     return None
 
 
+def _checkpoint_report(
+    sub: "argparse._SubParsersAction[argparse.ArgumentParser]",
+    name: str,
+    help: str,
+    episodes: int,
+) -> argparse.ArgumentParser:
+    """A subcommand that plays fresh episodes of a checkpoint's policy and reports on them."""
+    parser = sub.add_parser(name, help=help)
+    parser.add_argument(
+        "--checkpoint", required=True, help="a run folder written by swarmdeck train"
+    )
+    parser.add_argument("--episodes", type=int, default=episodes)
+    parser.add_argument("--seed", type=int, default=777)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``swarmdeck`` command."""
     parser = argparse.ArgumentParser(
@@ -175,26 +192,19 @@ def main(argv: list[str] | None = None) -> int:
     )
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.set_defaults(func=cmd_eval)
-    diag = sub.add_parser(
-        "diagnose",
-        help="a checkpoint's zone entries, and whether its critic foresaw them",
+    diag = _checkpoint_report(
+        sub, "diagnose", "a checkpoint's zone entries, and whether its critic foresaw them", 1000
     )
-    diag.add_argument("--checkpoint", required=True, help="a run folder written by swarmdeck train")
-    diag.add_argument("--episodes", type=int, default=1000)
-    diag.add_argument("--seed", type=int, default=777)
-    diag.add_argument("--json", action="store_true", help="print one JSON object")
     diag.set_defaults(func=cmd_diagnose)
-    pf = sub.add_parser(
+    pf = _checkpoint_report(
+        sub,
         "planner-filter",
-        help="where near the zones a checkpoint's critic would take the classical planner's move",
+        "where near the zones a checkpoint's critic would take the classical planner's move",
+        200,
     )
-    pf.add_argument("--checkpoint", required=True, help="a run folder written by swarmdeck train")
-    pf.add_argument("--episodes", type=int, default=200)
-    pf.add_argument("--seed", type=int, default=777)
     pf.add_argument(
         "--noise", type=float, default=0.0, help="exploration noise std of the moves flown"
     )
-    pf.add_argument("--json", action="store_true", help="print one JSON object")
     pf.set_defaults(func=cmd_planner_filter)
     rep = sub.add_parser(
         "reproduce", help="the paper's comparison -> docs/results.md", add_help=False

@@ -18,6 +18,7 @@ from swarmdeck.cli import main
 from swarmdeck.env import make
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.planner_filter import EDGES, bin_names, edge_bin
+from tests.algos.rollout import train_tiny
 
 
 def test_each_distance_falls_in_its_bin() -> None:
@@ -136,18 +137,7 @@ def test_a_learner_that_always_agrees_keeps_nothing(monkeypatch: pytest.MonkeyPa
 def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny CMD-MADDPG run with the planner's lesson."""
     out = tmp_path_factory.mktemp("lesson")
-    argv = ["train", "--algo", "cmd-maddpg", "--episodes", "16", "--out", str(out), "--quiet"]
-    for pair in (
-        "n_envs=8",
-        "max_steps=30",
-        "warmup_transitions=64",
-        "batch_size=32",
-        "buffer_size=2000",
-        "hidden=16",
-        "planner_imitation=1",
-    ):
-        argv += ["--set", pair]
-    assert main(argv) == 0
+    train_tiny(out, "cmd-maddpg", "planner_imitation=1")
     return out
 
 

@@ -1,9 +1,12 @@
-"""Filling a learner's replay the way training does, and reading one update's gradients,
-for the learners' unit tests."""
+"""Filling a learner's replay the way training does, reading one update's gradients, and a
+run that trains in seconds, for the learners' unit tests."""
+
+from pathlib import Path
 
 from torch import Tensor
 
 from swarmdeck.algos.maddpg import MADDPG
+from swarmdeck.cli import main
 from swarmdeck.env.core import UAVSwarmEnv
 
 
@@ -29,3 +32,16 @@ def gradients_at_step(learner: MADDPG, net: str) -> list[Tensor]:
     getattr(learner, f"{net}_opt").step = record
     learner.update()
     return seen
+
+
+#: The fields of a run that trains in seconds through the command line.
+TINY = ("n_envs=8", "max_steps=30", "warmup_transitions=64", "batch_size=32", "buffer_size=2000")
+
+
+def train_tiny(out: Path, algo: str, *pairs: str, episodes: int = 16) -> None:
+    """Train ``algo`` into ``out`` with ``swarmdeck train`` on a tiny budget, with ``TINY``,
+    16 hidden units and the further ``pairs`` (FIELD=VALUE)."""
+    argv = ["train", "--algo", algo, "--episodes", str(episodes), "--out", str(out), "--quiet"]
+    for pair in (*TINY, "hidden=16", *pairs):
+        argv += ["--set", pair]
+    assert main(argv) == 0

@@ -27,6 +27,7 @@ from swarmdeck.diagnose import (
 )
 from swarmdeck.env import make
 from swarmdeck.env.core import UAVSwarmEnv
+from tests.algos.rollout import train_tiny
 
 
 def test_discounted_returns_stay_within_each_episode() -> None:
@@ -211,19 +212,7 @@ def checkpoints(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         ("sliding", "cmd-maddpg", ("threat_shield=true", "shield_slide=true", *WIDE_ZONES)),
     ):
         out = tmp_path_factory.mktemp(name)
-        argv = ["train", "--algo", algo, "--episodes", "16", "--out", str(out), "--quiet"]
-        for pair in (
-            "n_envs=8",
-            "max_steps=30",
-            "warmup_transitions=64",
-            "batch_size=32",
-            "buffer_size=2000",
-            "hidden=16",
-            "twin_critics=true",
-            *extra,
-        ):
-            argv += ["--set", pair]
-        assert main(argv) == 0
+        train_tiny(out, algo, "twin_critics=true", *extra)
         runs[name] = out
     return runs
 
