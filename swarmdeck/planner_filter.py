@@ -89,8 +89,8 @@ def planner_filter(
         # What each actor follows, as a function of its own action (N, B, 2).
         value = functools.partial(learner.own_action_value, batch, stored_in, stored_own=stored_own)
         actor_q = value(fresh)
-        keep = planner_imitation.q_filter(value, taught, actor_q)  # (N, B)
-        advantage = value(taught.transpose(0, 1)) - actor_q
+        advantage = planner_imitation.planner_advantage(value, taught, actor_q)  # (N, B)
+        keep = planner_imitation.q_filter(advantage)
         gap = (fresh - taught.transpose(0, 1)).square().sum(-1)
         live = running[None].expand_as(keep)
         bins.append(edge_bin(nearest.T)[live])

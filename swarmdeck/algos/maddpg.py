@@ -386,11 +386,12 @@ class MADDPG:
             taught, keep = batch["teacher_action"], None
             if c.planner_imitation_filter:
                 with torch.no_grad(), self.lowered():
-                    keep = planner_imitation.q_filter(
+                    advantage = planner_imitation.planner_advantage(
                         lambda a: self.own_action_value(batch, stored_in, a, stored_own),
                         taught,
                         actor_q.detach(),
                     )
+                    keep = planner_imitation.q_filter(advantage)
             self.last_teacher_kept = planner_imitation.kept_share(keep)
             per_agent = per_agent + c.planner_imitation * planner_imitation.planner_gap(
                 fresh, taught, keep

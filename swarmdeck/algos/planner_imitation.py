@@ -25,12 +25,18 @@ def teacher(env_config: EnvConfig) -> ClassicalPlanner:
     return ClassicalPlanner(ClassicalConfig(), env_config)
 
 
-def q_filter(value: Callable[[Tensor], Tensor], taught: Tensor, actor_q: Tensor) -> Tensor:
-    """(N, b) the Q-filter of ``planner_imitation_filter``: where each UAV's critic values
-    the planner's stored move (``taught`` (b, N, 2)) above the actor's, whose value is
-    ``actor_q`` (N, b). ``value`` maps every UAV's own action (N, b, 2), the others' staying
-    as stored, to what each actor follows (``MADDPG.own_action_value``)."""
-    return value(taught.transpose(0, 1)) > actor_q
+def planner_advantage(value: Callable[[Tensor], Tensor], taught: Tensor, actor_q: Tensor) -> Tensor:
+    """(N, b) how much more each UAV's critic values the planner's stored move (``taught``
+    (b, N, 2)) than the actor's, whose value is ``actor_q`` (N, b). ``value`` maps every
+    UAV's own action (N, b, 2), the others' staying as stored, to what each actor follows
+    (``MADDPG.own_action_value``)."""
+    return value(taught.transpose(0, 1)) - actor_q
+
+
+def q_filter(advantage: Tensor) -> Tensor:
+    """(N, b) the Q-filter of ``planner_imitation_filter``: where the critic values the
+    planner's move strictly above the actor's (``advantage`` from ``planner_advantage``)."""
+    return advantage > 0
 
 
 def planner_gap(fresh: Tensor, taught: Tensor, keep: Tensor | None) -> Tensor:
