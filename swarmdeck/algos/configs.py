@@ -239,6 +239,17 @@ class MaddpgConfig:
         "it above the actor's own, so that the policy may leave the planner where it has "
         "learned better. False: teach it on every sampled transition.",
     )
+    planner_imitation_zone_trust: float = spec(
+        0.0,
+        "Where the Q-filter of planner_imitation stands aside: on the transitions whose "
+        "stored observation shows the UAV a threat zone with its contact edge (the zone's "
+        "radius plus the UAV's) less than this far away, or the UAV inside one, the "
+        "planner's move is taught whatever the critic says; further out the filter decides. "
+        "Arena units. 0: the filter decides everywhere. Needs planner_imitation > 0 and "
+        "planner_imitation_filter.",
+        lo=0.0,
+        hi=2.0,
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
@@ -287,6 +298,15 @@ class MaddpgConfig:
                 "planner_imitation_filter: filters what planner_imitation teaches, and "
                 "planner_imitation is 0 (nothing is taught); set its weight > 0 or leave the "
                 "filter at true"
+            )
+        if self.planner_imitation_zone_trust > 0 and not (
+            self.planner_imitation > 0 and self.planner_imitation_filter
+        ):
+            raise ValueError(
+                "planner_imitation_zone_trust: says where the Q-filter of planner_imitation "
+                "stands aside; needs planner_imitation > 0 and planner_imitation_filter=true, "
+                f"got planner_imitation={self.planner_imitation}, "
+                f"planner_imitation_filter={str(self.planner_imitation_filter).lower()}"
             )
         if self.shield_imitation > 0 and self.n_step > 1:
             raise ValueError(

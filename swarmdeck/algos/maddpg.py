@@ -383,18 +383,17 @@ class MADDPG:
             actor_q = self.own_action_value(batch, stored_in, fresh, stored_own)
         per_agent = -actor_q.mean(1) + c.action_reg * logits.square().mean((1, 2))  # (N,)
         if c.planner_imitation > 0:
-            taught, keep = batch["teacher_action"], None
-            if c.planner_imitation_filter:
-                with torch.no_grad(), self.lowered():
-                    advantage = planner_imitation.planner_advantage(
-                        lambda a: self.own_action_value(batch, stored_in, a, stored_own),
-                        taught,
-                        actor_q.detach(),
-                    )
-                    keep = planner_imitation.q_filter(advantage)
+            with torch.no_grad(), self.lowered():
+                keep = planner_imitation.taught_where(
+                    c,
+                    self.env_config,
+                    batch,
+                    lambda a: self.own_action_value(batch, stored_in, a, stored_own),
+                    actor_q.detach(),
+                )
             self.last_teacher_kept = planner_imitation.kept_share(keep)
             per_agent = per_agent + c.planner_imitation * planner_imitation.planner_gap(
-                fresh, taught, keep
+                fresh, batch["teacher_action"], keep
             )
         if c.shield_imitation > 0:
             weight = c.shield_imitation

@@ -6,7 +6,8 @@ In training the classical planner, with the learners' own incomplete information
 move for every UAV at every step beside the policy (``teacher``); the replay stores it with
 the move the policy flew. The loss pulls each actor's fresh action toward the planner's on
 the sampled transitions, where the filter keeps them: where the UAV's critic values the
-planner's move above the actor's. Shapes: N UAVs, b batch.
+planner's move above the actor's, and, with ``planner_imitation_zone_trust``, wherever the UAV
+is near a threat zone it sees. Shapes: N UAVs, b batch.
 """
 
 from collections.abc import Callable
@@ -15,8 +16,9 @@ import torch
 from torch import Tensor
 
 from swarmdeck.algos.classical import ClassicalPlanner
-from swarmdeck.algos.configs import ClassicalConfig
+from swarmdeck.algos.configs import ClassicalConfig, MaddpgConfig
 from swarmdeck.env.config import EnvConfig
+from swarmdeck.env.dynamics import obs_layout
 
 
 def teacher(env_config: EnvConfig) -> ClassicalPlanner:
@@ -37,6 +39,42 @@ def q_filter(advantage: Tensor) -> Tensor:
     """(N, b) the Q-filter of ``planner_imitation_filter``: where the critic values the
     planner's move strictly above the actor's (``advantage`` from ``planner_advantage``)."""
     return advantage > 0
+
+
+def near_zones(env_config: EnvConfig, obs: Tensor, margin: float) -> Tensor:
+    """(N, b) where a UAV's observation (``obs`` (b, N, D)) shows it a threat zone whose
+    contact edge (the zone's radius plus the UAV's) lies less than ``margin`` away, or the UAV
+    inside one: where ``planner_imitation_zone_trust`` teaches the planner's move whatever
+    the critic says."""
+    c, layout = env_config, obs_layout(env_config)
+    b, N, K = obs.shape[0], obs.shape[1], c.n_threats
+    # The observed offsets to the zones' centres, all x then all y -> (b, N, K, 2).
+    offsets = obs[..., layout["threat_offsets"]].reshape(b, N, 2, K).transpose(-1, -2)
+    edge = torch.linalg.vector_norm(offsets * c.arena_half_size, dim=-1) - (
+        c.threat_radius + c.uav_radius
+    )
+    seen = obs[..., layout["threat_visible"]] > 0.5
+    return torch.logical_and(edge < margin, seen).any(-1).transpose(0, 1)
+
+
+def taught_where(
+    config: MaddpgConfig,
+    env_config: EnvConfig,
+    batch: dict[str, Tensor],
+    value: Callable[[Tensor], Tensor],
+    actor_q: Tensor,
+) -> Tensor | None:
+    """(N, b) the (agent, transition) pairs the lesson teaches on, None for all of them
+    (without ``planner_imitation_filter``): where the Q-filter keeps the planner's move
+    (``value`` and ``actor_q`` as in ``planner_advantage``), and, with
+    ``planner_imitation_zone_trust``, wherever the UAV is that near a zone it sees."""
+    if not config.planner_imitation_filter:
+        return None
+    keep = q_filter(planner_advantage(value, batch["teacher_action"], actor_q))
+    if config.planner_imitation_zone_trust > 0:
+        margin = config.planner_imitation_zone_trust
+        keep = keep | near_zones(env_config, batch["obs"], margin)
+    return keep
 
 
 def planner_gap(fresh: Tensor, taught: Tensor, keep: Tensor | None) -> Tensor:

@@ -1,7 +1,9 @@
 """``planner_imitation``: the actors learn from the classical planner's moves (a demonstrator,
-with the Q-filter), and the planner's memory survives a checkpoint."""
+with the Q-filter, which stands aside near the zones with ``planner_imitation_zone_trust``),
+and the planner's memory survives a checkpoint."""
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -9,6 +11,7 @@ import pytest
 import torch
 
 from swarmdeck.algos import planner_imitation
+from swarmdeck.algos.classical import pure_pursuit
 from swarmdeck.algos.configs import MaddpgConfig
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.cli import main
@@ -139,10 +142,66 @@ def test_the_filter_teaches_nothing_where_the_critic_ties() -> None:
     assert free > filtered  # the unfiltered loss holds the gap to the planner
 
 
+def near_by_hand(env: UAVSwarmEnv, margin: float) -> list[list[bool]]:
+    """[b][i]: UAV i of env b sees a zone (its centre within sensing_range + threat_radius)
+    whose contact edge lies less than ``margin`` away, from the true positions."""
+    c, near = env.config, []
+    for b in range(env.uav_pos.shape[0]):
+        row = []
+        for i in range(c.n_uavs):
+            centres = (env.threat_pos[b] - env.uav_pos[b, i]).norm(dim=-1).tolist()
+            seen = [d for d in centres if d <= c.sensing_range + c.threat_radius]
+            edge = min(seen) - c.threat_radius - c.uav_radius if seen else math.inf
+            row.append(edge < margin)
+        near.append(row)
+    return near
+
+
+@pytest.mark.parametrize("margin", [0.05, 0.2])
+def test_near_zones_reads_what_each_uav_sees(margin: float) -> None:
+    env = make("3a2o", n_envs=32, seed=6, max_steps=60)
+    counts = {True: 0, False: 0}
+    for step in range(60):  # straight at the targets, through the zones: near and far
+        if step % 5 == 0:
+            near = planner_imitation.near_zones(env.config, env.obs, margin)  # (N, B)
+            expected = near_by_hand(env, margin)
+            assert near.T.tolist() == expected
+            for row in expected:
+                for value in row:
+                    counts[value] += 1
+        env.step(pure_pursuit(env))
+    assert counts[True] > 0
+    assert counts[False] > 0
+
+
+def test_zone_trust_teaches_near_the_zones_where_the_critic_refuses() -> None:
+    env = make("3a2o", n_envs=16, seed=4)
+    config = small(planner_imitation=20.0, planner_imitation_zone_trust=0.1)
+    learner = MADDPG(config, env.config, seed=0)
+    fill(learner, env, 40)
+    for p in learner.critic.parameters():  # a critic that ties every move: the filter refuses
+        p.data.zero_()
+    batch, stored_in, stored_own = stored_inputs(learner, 1024)
+    near = planner_imitation.near_zones(env.config, batch["obs"], 0.1)
+    assert 0 < int(near.sum()) < near.numel()
+    learner._actor_step(batch, stored_in, stored_own)
+    assert learner.last_teacher_kept == pytest.approx(int(near.sum()) / near.numel())
+    # Which pairs exactly: those near a zone, the Q-filter's verdict being "refuse" elsewhere.
+    keep = planner_imitation.taught_where(
+        config,
+        env.config,
+        batch,
+        lambda a: learner.own_action_value(batch, stored_in, a, stored_own),
+        torch.zeros(near.shape),
+    )
+    assert keep is not None
+    assert torch.equal(keep, near)
+
+
 def stored_inputs(
-    learner: MADDPG,
+    learner: MADDPG, size: int = 64
 ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor | None]:
-    batch = learner.buffer.sample(64, torch.Generator().manual_seed(1))
+    batch = learner.buffer.sample(size, torch.Generator().manual_seed(1))
     return batch, *learner.stored_inputs(batch)
 
 
@@ -172,7 +231,12 @@ def test_a_run_reports_what_the_filter_kept(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("value", "field"),
-    [("planner_imitation=-1", "planner_imitation"), ("planner_imitation_filter=false", "filter")],
+    [
+        ("planner_imitation=-1", "planner_imitation"),
+        ("planner_imitation_filter=false", "filter"),
+        ("planner_imitation_zone_trust=0.1", "planner_imitation_zone_trust"),  # needs a weight
+        ("planner_imitation_zone_trust=-0.1", "planner_imitation_zone_trust"),
+    ],
 )
 def test_bad_values_are_refused_naming_the_field(
     value: str, field: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]

@@ -121,6 +121,7 @@ BAD_CONFIGS = [
     ({"shield_imitation": 1.0}, "shield_imitation"),
     ({"planner_imitation": -1.0}, "planner_imitation"),
     ({"planner_imitation_filter": False}, "planner_imitation_filter"),  # needs a weight
+    ({"planner_imitation_zone_trust": 0.1}, "planner_imitation_zone_trust"),  # needs a weight
     ({"shared_critic": True, "twin_critics": True}, "shared_critic"),  # a rule across fields
     ({"episodes": 9_000_000, "max_steps": 500}, "episodes"),  # over the cost quota
 ]
