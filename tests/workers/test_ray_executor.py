@@ -48,6 +48,11 @@ from workers.ray_executor import (
 
 pytestmark = pytest.mark.timeout(300)
 
+#: Seconds to wait for a cancelled running task and its training to end: a heartbeat (5 s),
+#: ray.cancel, then SIGTERM and the training's own shutdown. 30 s ran out with four busy
+#: processes on two cores (twenty-sixth session); a deadline, not a measurement.
+TO_END_S = 90
+
 
 @pytest.fixture(scope="module")
 def head() -> Iterator[RayHead]:
@@ -133,8 +138,10 @@ def test_a_cancel_reaches_a_running_task_and_one_waiting_in_rays_queue(
         f"run {target} attempt 1: Ray task ended",
         f"run {target} attempt 1: Ray task cancelled",
     )
-    wait_until(lambda: any(line in agent.log() for line in ended), 30, "the running task to end")
-    wait_until(lambda: not runner_pids(agent.attempt_dir(target, 1)), 30, "training to stop")
+    wait_until(
+        lambda: any(line in agent.log() for line in ended), TO_END_S, "the running task to end"
+    )
+    wait_until(lambda: not runner_pids(agent.attempt_dir(target, 1)), TO_END_S, "training to stop")
     final = backend.run(target)
     assert final["status"] == "cancelled"
     assert final["reason"] == "cancelled by user"
@@ -142,7 +149,7 @@ def test_a_cancel_reaches_a_running_task_and_one_waiting_in_rays_queue(
 
     other = running[1]
     backend.cancel(other)
-    wait_until(lambda: not runner_pids(agent.attempt_dir(other, 1)), 30, "training to stop")
+    wait_until(lambda: not runner_pids(agent.attempt_dir(other, 1)), TO_END_S, "training to stop")
 
 
 def test_a_killed_ray_worker_requeues_its_run_with_the_ray_error(
