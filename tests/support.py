@@ -1,6 +1,8 @@
-"""Helpers the test folders share: a free loopback port, a fresh empty database, and a real
-backend process started and stopped."""
+"""Helpers the test folders share: a free loopback port, a fresh empty database, a real
+backend process started and stopped, and a coroutine run on an event loop of its own."""
 
+import asyncio
+import concurrent.futures
 import contextlib
 import os
 import secrets
@@ -9,10 +11,10 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Coroutine, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import httpx
 import psycopg
@@ -20,6 +22,17 @@ import psycopg
 ROOT = Path(__file__).resolve().parents[1]
 
 POSTGRES = "postgresql://postgres@127.0.0.1:5432/test"
+
+
+T = TypeVar("T")
+
+
+def run_coroutine(coroutine: Coroutine[Any, Any, T]) -> T:
+    """``asyncio.run`` on a thread of its own. A pytest-xdist worker that has run the browser
+    tests keeps their session's Playwright, and with it an event loop running on its main
+    thread, where ``asyncio.run`` refuses to start."""
+    with concurrent.futures.ThreadPoolExecutor(max_workers=1) as pool:
+        return pool.submit(asyncio.run, coroutine).result()
 
 
 def free_port() -> int:

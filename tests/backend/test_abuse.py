@@ -13,6 +13,7 @@ from backend.limits import nesting_depth
 from backend.live import Hub, Subscriber
 from db.models import ShareLink
 from tests.backend.conftest import TINY, USER, WORKER
+from tests.support import run_coroutine
 
 JSON = {**USER, "Content-Type": "application/json"}
 
@@ -221,6 +222,6 @@ def test_hub_delivers_only_to_matching_topics() -> None:
         await asyncio.sleep(0.01)
         return batch, list(other.messages)
 
-    batch, others = asyncio.run(scenario())
+    batch, others = run_coroutine(scenario())
     assert batch == [{"type": "points"}]
     assert others == []

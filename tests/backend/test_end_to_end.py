@@ -13,7 +13,7 @@ import pytest
 import websockets
 
 from tests.backend.conftest import USER_TOKEN, WORKER_TOKEN
-from tests.support import start_backend, stop_group
+from tests.support import run_coroutine, start_backend, stop_group
 
 USER = {"Authorization": f"Bearer {USER_TOKEN}"}
 SMALL = {
@@ -87,7 +87,7 @@ def test_launch_watch_live_and_succeed(server: str) -> None:
         "config": {**SMALL, "episodes": 30},
     }
     experiment = httpx.post(f"{server}/api/experiments", json=body, headers=USER).json()
-    messages = asyncio.run(collect_live(server, experiment["id"], time.monotonic() + 180))
+    messages = run_coroutine(collect_live(server, experiment["id"], time.monotonic() + 180))
     steps: dict[int, list[int]] = {}
     for message in messages:
         if message["type"] == "points":
