@@ -26,7 +26,6 @@ from torch import Tensor
 
 from swarmdeck.algos import planner_imitation
 from swarmdeck.env import make
-from swarmdeck.env.dynamics import obs_layout
 from swarmdeck.evaluate import load_learner
 
 #: Lower ends of the bins of the distance to the nearest visible zone's contact edge (the
@@ -68,19 +67,14 @@ def planner_filter(
         saved["scenario"], n_envs=episodes, seed=seed, auto_reset=False, **saved["env_config"]
     )
     teacher = planner_imitation.teacher(env.config)
-    c, visible_at = env.config, obs_layout(env.config)["threat_visible"]
-    reach = c.threat_radius + c.uav_radius
+    c = env.config
     learner.begin(episodes)
     running = torch.ones(episodes, dtype=torch.bool, device=env.device)
     bins, kept, gaps, advantages = [], [], [], []
     obs = env.obs
     for _ in range(c.max_steps):
         taught = teacher.act(env)  # (B, N, 2), from the state before the move
-        offsets = env.threat_pos[:, None] - env.uav_pos[:, :, None]  # (B, N, K, 2)
-        edge = offsets.norm(dim=-1) - reach
-        seen = obs[..., visible_at] > 0.5
-        nearest = torch.where(seen, edge, math.inf)
-        nearest = nearest.amin(-1) if c.n_threats else torch.full(edge.shape[:2], math.inf)
+        nearest = planner_imitation.nearest_zone_edge(c, obs)  # (N, B), as observed
         actions = learner.act(obs, noise)
         out = env.step(actions)
         batch = {**learner.transition(obs, actions, out), "teacher_action": taught}
@@ -93,7 +87,7 @@ def planner_filter(
         keep = planner_imitation.q_filter(advantage)
         gap = (fresh - taught.transpose(0, 1)).square().sum(-1)
         live = running[None].expand_as(keep)
-        bins.append(edge_bin(nearest.T)[live])
+        bins.append(edge_bin(nearest)[live])
         kept.append(keep[live])
         gaps.append(gap[live])
         advantages.append(advantage[live])

@@ -10,6 +10,7 @@ planner's move above the actor's, and, with ``planner_imitation_zone_trust``, wh
 is near a threat zone it sees. Shapes: N UAVs, b batch.
 """
 
+import math
 from collections.abc import Callable
 
 import torch
@@ -41,11 +42,10 @@ def q_filter(advantage: Tensor) -> Tensor:
     return advantage > 0
 
 
-def near_zones(env_config: EnvConfig, obs: Tensor, margin: float) -> Tensor:
-    """(N, b) where a UAV's observation (``obs`` (b, N, D)) shows it a threat zone whose
-    contact edge (the zone's radius plus the UAV's) lies less than ``margin`` away, or the UAV
-    inside one: where ``planner_imitation_zone_trust`` teaches the planner's move whatever
-    the critic says."""
+def nearest_zone_edge(env_config: EnvConfig, obs: Tensor) -> Tensor:
+    """(N, b) how far each UAV is from the contact edge (the zone's radius plus the UAV's) of
+    the nearest threat zone its observation (``obs`` (b, N, D)) shows it, below 0 inside
+    one, inf where it sees none."""
     c, layout = env_config, obs_layout(env_config)
     b, N, K = obs.shape[0], obs.shape[1], c.n_threats
     # The observed offsets to the zones' centres, all x then all y -> (b, N, K, 2).
@@ -54,7 +54,16 @@ def near_zones(env_config: EnvConfig, obs: Tensor, margin: float) -> Tensor:
         c.threat_radius + c.uav_radius
     )
     seen = obs[..., layout["threat_visible"]] > 0.5
-    return torch.logical_and(edge < margin, seen).any(-1).transpose(0, 1)
+    if K == 0:
+        return torch.full((N, b), math.inf, device=obs.device)
+    return torch.where(seen, edge, math.inf).amin(-1).transpose(0, 1)
+
+
+def near_zones(env_config: EnvConfig, obs: Tensor, margin: float) -> Tensor:
+    """(N, b) where a UAV's observation (``obs`` (b, N, D)) shows it a threat zone whose
+    contact edge lies less than ``margin`` away, or the UAV inside one: where
+    ``planner_imitation_zone_trust`` teaches the planner's move whatever the critic says."""
+    return nearest_zone_edge(env_config, obs) < margin
 
 
 def taught_where(
