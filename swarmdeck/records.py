@@ -4,8 +4,9 @@ stand for.
 A *unit* is one run of the grid (scenario, method, seed, budget, settings). A finished unit
 leaves a *record*: one JSON file (``<records>/<scenario>/<method>/seed<k>.json``) with its
 spec, its evaluation, its training curves, one recorded episode and the machine it ran on;
-and, under ``evals``, any evaluations under other environment fields (``reproduce
---eval-set``: e.g. a policy trained with the shield, judged without it).
+and, under ``evals``, any evaluations under other environment fields or on fresh episodes
+(``reproduce --eval-set``, ``--eval-fresh``: e.g. a policy trained with the shield, judged
+without it; or every run on 1,000 new episodes).
 Records are small enough to commit, and a unit whose record stands for it is never trained
 again. The classical planner's evaluations beside the grid are recorded likewise
 (``PlannerUnit``), so that a report's latencies each come from where they were measured. The
@@ -50,6 +51,10 @@ PLANNERS: dict[str, bool] = {
 #: The paper's budget (Table 1): training episodes per run; and our evaluation episodes.
 TABLE1_EPISODES = 20_000
 EVAL_EPISODES = 200
+#: A run's evaluation seed is its seed plus EVAL_SEED; evaluated again on fresh episodes
+#: (``reproduce --eval-fresh``), its seed plus FRESH_SEED.
+EVAL_SEED = 10_000
+FRESH_SEED = 20_000
 
 
 @dataclass
@@ -166,10 +171,35 @@ class PlannerUnit:
         return records / self.scenario / folder / f"seed{self.seed}.json"
 
 
-def eval_key(fields: dict[str, Any]) -> str:
-    """The name of an evaluation under other environment fields (``reproduce --eval-set``)
-    in a record's ``evals``: its assignments in name order, e.g. ``threat_shield=false``."""
-    return ", ".join(f"{k}={json.dumps(v)}" for k, v in sorted(fields.items()))
+@dataclass(frozen=True)
+class Reevaluation:
+    """A second evaluation of every run and of the planner (``reproduce --eval-set`` and
+    ``--eval-fresh``): under other environment ``fields``, and on the record's own evaluation
+    episodes, or with ``fresh`` > 0 on that many others (seeded FRESH_SEED + the run's seed,
+    where its own evaluation is seeded EVAL_SEED + the seed)."""
+
+    fields: dict[str, Any] = field(default_factory=dict)
+    fresh: int = 0
+
+    def __bool__(self) -> bool:
+        return bool(self.fields) or self.fresh > 0
+
+    @property
+    def key(self) -> str:
+        """Its name in a record's ``evals``: the assignments in name order, then the fresh
+        episodes, e.g. ``threat_shield=false`` or ``threat_shield=false, 1000 fresh episodes``."""
+        parts = [f"{k}={json.dumps(v)}" for k, v in sorted(self.fields.items())]
+        if self.fresh:
+            parts.append(f"{self.fresh} fresh episodes")
+        return ", ".join(parts)
+
+    def episodes(self, own: int) -> int:
+        """The episodes it flies, for a record evaluated on ``own``."""
+        return self.fresh or own
+
+    def seed(self, run_seed: int) -> int:
+        """The evaluation seed it flies for the run of ``run_seed``."""
+        return (FRESH_SEED if self.fresh else EVAL_SEED) + run_seed
 
 
 def evaluation(record: dict[str, Any], key: str = "") -> dict[str, Any] | None:

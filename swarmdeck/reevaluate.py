@@ -1,11 +1,14 @@
-"""Recorded runs judged again under other environment fields (``reproduce --eval-set``).
+"""Recorded runs judged again under other environment fields (``reproduce --eval-set``) or
+on fresh episodes (``--eval-fresh``).
 
 A record's own evaluation is made as its run was trained. Some questions need another: a
 policy trained with the threat shield, flown without it (``threat_shield=false``), is the
-policy alone. Such evaluations go into the record's ``evals``, named by ``eval_key``, made on
-the record's own evaluation seeds, so that the report and ``swarmdeck summary`` can show them
-beside the first. A run recorded before the evaluation was asked for is evaluated from its
-checkpoint, if the one under ``--out`` is still the recorded run's.
+policy alone; and a policy that enters a zone 0.03 times an episode does so about 6 times in
+200 episodes, too few to rank it against another 0.01 apart, where 1,000 fresh episodes can.
+Such evaluations go into the record's ``evals``, named by ``Reevaluation.key``, made on the
+record's own evaluation seeds or on fresh ones, so that the report and ``swarmdeck summary``
+can show them beside the first. A run recorded before the evaluation was asked for is
+evaluated from its checkpoint, if the one under ``--out`` is still the recorded run's.
 """
 
 import json
@@ -19,7 +22,14 @@ import torch
 from swarmdeck.config import field_types, parse_assignment, with_overrides
 from swarmdeck.env.config import EnvConfig
 from swarmdeck.evaluate import evaluate
-from swarmdeck.records import Unit, configs_stand, eval_key, evaluation, machine, write_record
+from swarmdeck.records import (
+    Reevaluation,
+    Unit,
+    configs_stand,
+    evaluation,
+    machine,
+    write_record,
+)
 from swarmdeck.train import CHECKPOINT
 
 
@@ -65,25 +75,28 @@ def is_checkpoint_of(folder: Path, spec: dict[str, Any]) -> bool:
     return bool(int(state["episodes"]) == unit.episodes)
 
 
-def evaluate_run(unit: Unit, folder: Path, fields: dict[str, Any]) -> dict[str, Any]:
-    """A run's evaluation under ``fields``, on its record's evaluation seed, naming the
-    machine it was made on (its decision latency's)."""
+def evaluate_run(unit: Unit, folder: Path, again: Reevaluation) -> dict[str, Any]:
+    """A run's evaluation ``again``, naming the machine it was made on (its decision
+    latency's)."""
     report = evaluate(
-        unit.eval_episodes, checkpoint=folder, seed=10_000 + unit.seed, overrides=fields
+        again.episodes(unit.eval_episodes),
+        checkpoint=folder,
+        seed=again.seed(unit.seed),
+        overrides=again.fields,
     )
     return {**report, "machine": machine()}
 
 
 def complete(
     collected: dict[str, dict[str, list[dict[str, Any]]]],
-    fields: dict[str, Any],
+    again: Reevaluation,
     out: Path,
     records: Path,
 ) -> int:
-    """Give every collected learner record its evaluation under ``fields``, from its
-    checkpoint under ``out``, and write it; returns how many were added. A record whose
-    checkpoint is gone keeps what it has, and is named."""
-    key, added, gone = eval_key(fields), 0, []
+    """Give every collected learner record its evaluation ``again``, from its checkpoint
+    under ``out``, and write it; returns how many were added. A record whose checkpoint is
+    gone keeps what it has, and is named."""
+    key, added, gone = again.key, 0, []
     for by_method in collected.values():
         for recs in by_method.values():
             for record in recs:
@@ -94,7 +107,7 @@ def complete(
                 if not is_checkpoint_of(folder, record["spec"]):
                     gone.append(f"{unit.scenario} {unit.method} seed {unit.seed}")
                     continue
-                record.setdefault("evals", {})[key] = evaluate_run(unit, folder, fields)
+                record.setdefault("evals", {})[key] = evaluate_run(unit, folder, again)
                 write_record(unit, record, records)
                 added += 1
     if gone:

@@ -10,7 +10,7 @@ from typing import Any
 from swarmdeck.env.config import SCENARIOS
 from swarmdeck.evaluate import HEADLINE, format_interval
 from swarmdeck.figures import TRAJECTORY_SEED
-from swarmdeck.records import METHODS, PAPER_SEEDS, TABLE1_EPISODES, eval_key
+from swarmdeck.records import FRESH_SEED, METHODS, PAPER_SEEDS, TABLE1_EPISODES, Reevaluation
 
 #: A table's figures: each row's means ± intervals over seeds.
 COLUMNS = (*HEADLINE, "decision_ms")
@@ -129,19 +129,31 @@ def write_report(
         lines += [f"## {scenario}\n", *_table(rows, labels, [*COLUMNS, "train_wall_s"])]
         lines.append(_verdicts(rows))
         if also and also.get(scenario):
-            key = eval_key(args.also)
+            key = args.also.key
             lines += [
                 f"### Evaluated with `{key}`\n",
-                f"The same runs evaluated with `{key}` (`--eval-set`) on the same evaluation "
-                "seeds, the classical planner likewise; a run recorded before this evaluation "
-                "was asked for, whose checkpoint is gone, is left out (the seeds column). "
-                "Measured on: where each evaluation was made.\n",
+                f"The same runs evaluated again, {_again(args.also)}, the classical planner "
+                "likewise; a run recorded before this evaluation was asked for, whose "
+                "checkpoint is gone, is left out (the seeds column). Measured on: where each "
+                f"evaluation was made. Made by `{args.command}`.\n",
                 *_table(also[scenario], labels, list(COLUMNS)),
                 _verdicts(also[scenario]),
             ]
         for image in images.get(scenario, []):
             lines.append(f"![{image.stem}](img/{image.name})\n")
     path.write_text("\n".join(lines))
+
+
+def _again(also: Reevaluation) -> str:
+    """How a second table's evaluations were made, in words."""
+    fields = Reevaluation(also.fields).key
+    under = f"with `{fields}` (`--eval-set`)" if fields else "with the fields they trained with"
+    if also.fresh:
+        return (
+            f"{under}, on {also.fresh:,} fresh episodes per seed (`--eval-fresh`; seeded "
+            f"{FRESH_SEED:,} + the run's seed)"
+        )
+    return f"{under}, on the same evaluation seeds"
 
 
 def _table(rows: dict[str, Any], labels: dict[str, str], columns: list[str]) -> list[str]:

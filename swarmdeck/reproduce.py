@@ -1,6 +1,6 @@
 """The paper's comparison, end to end: train, evaluate, tabulate, plot -> docs/results.md
 (the pictures: ``swarmdeck.figures``; the page: ``swarmdeck.report``; evaluations under other
-fields, ``--eval-set``: ``swarmdeck.reevaluate``).
+fields or on fresh episodes, ``--eval-set`` and ``--eval-fresh``: ``swarmdeck.reevaluate``).
 
 For each scenario: MADDPG and CMD-MADDPG trained over seeds, then evaluated with their
 deterministic policies; the classical planner with full and with incomplete information on
@@ -36,15 +36,17 @@ from swarmdeck.figures import (
 from swarmdeck.records import (
     CURVE_BLOCK,
     EVAL_EPISODES,
+    EVAL_SEED,
+    FRESH_SEED,
     METHODS,
     PAPER_SEEDS,
     PLANNERS,
     TABLE1_EPISODES,
     PlannerUnit,
+    Reevaluation,
     Unit,
     block_means,
     collect,
-    eval_key,
     evaluation,
     grid,
     load_record,
@@ -66,10 +68,10 @@ def run_unit(
     records: Path,
     resume: bool,
     command: str,
-    also: dict[str, Any] | None = None,
+    also: Reevaluation | None = None,
 ) -> Path:
-    """Train (or resume) one run, evaluate it (and under the fields ``also``, if given), and
-    write its record; returns the record's path. Runs in a worker process when ``--jobs`` >
+    """Train (or resume) one run, evaluate it (and ``also`` again, if given), and write its
+    record; returns the record's path. Runs in a worker process when ``--jobs`` >
     1."""
     from swarmdeck.train import (
         CHECKPOINT,
@@ -103,7 +105,7 @@ def run_unit(
             f"{name}: stopped after {summary['episodes']:,} episodes, in {folder}"
         )
     lines = [json.loads(line) for line in (folder / "metrics.jsonl").open()]
-    report = evaluate(unit.eval_episodes, checkpoint=folder, seed=10_000 + unit.seed)
+    report = evaluate(unit.eval_episodes, checkpoint=folder, seed=EVAL_SEED + unit.seed)
     record = {
         "spec": unit.spec(),
         "command": command,
@@ -121,7 +123,7 @@ def run_unit(
         "machine": machine(),
     }
     if also:
-        record["evals"] = {eval_key(also): evaluate_run(unit, folder, also)}
+        record["evals"] = {also.key: evaluate_run(unit, folder, also)}
     path = write_record(unit, record, records)
     drop_replay(folder / CHECKPOINT)  # recorded: the replay is no longer needed
     print(
@@ -142,13 +144,13 @@ def tabulate(
     eval_episodes: int,
     overrides: dict[str, Any],
     records: Path,
-    also: dict[str, Any] | None = None,
+    also: Reevaluation | None = None,
 ) -> dict[str, Any]:
     """The rows of one scenario's table: of the records' own evaluations, or with ``also``
-    of their evaluations under those fields (a record without one is left out). The
+    of their evaluations again (a record without one is left out). The
     classical planner's come from its records on the evaluation seeds of the learner runs
     tabulated; a seed without one is evaluated here and recorded."""
-    key = eval_key(also or {})
+    key = also.key if also else ""
     evaluated = {
         method: [(r, report) for r in recs if (report := evaluation(r, key)) is not None]
         for method, recs in by_method.items()
@@ -191,18 +193,18 @@ def _machines(found: list[dict[str, Any]], key: str = "") -> dict[str, int]:
 
 
 def planner_record(
-    unit: PlannerUnit, records: Path, also: dict[str, Any] | None = None
+    unit: PlannerUnit, records: Path, also: Reevaluation | None = None
 ) -> dict[str, Any]:
     """The classical planner's record for ``unit``: the one there is if it stands for the
     unit, else a fresh evaluation, written (one seed's evaluation seed as a learner's); with
-    ``also``, holding its evaluation under those fields too."""
+    ``also``, holding that evaluation too."""
 
-    def planner_eval(fields: dict[str, Any]) -> dict[str, Any]:
+    def planner_eval(fields: dict[str, Any], again: Reevaluation) -> dict[str, Any]:
         return evaluate(
-            unit.eval_episodes,
+            again.episodes(unit.eval_episodes),
             algo="classical",
             scenario=unit.scenario,
-            seed=10_000 + unit.seed,
+            seed=again.seed(unit.seed),
             overrides={**fields, "full_information": PLANNERS[unit.name]},
         )
 
@@ -212,14 +214,14 @@ def planner_record(
             "spec": unit.spec(),
             "finished": datetime.now(UTC).isoformat(timespec="seconds"),
             "machine": machine(),
-            "eval": planner_eval(unit.overrides),
+            "eval": planner_eval(unit.overrides, Reevaluation()),
         }
-    elif not also or evaluation(record, eval_key(also)) is not None:
+    elif not also or evaluation(record, also.key) is not None:
         return record
     if also:
-        fields = evaluation_fields(unit.overrides, also)
-        record.setdefault("evals", {})[eval_key(also)] = {
-            **planner_eval(fields),
+        fields = evaluation_fields(unit.overrides, also.fields)
+        record.setdefault("evals", {})[also.key] = {
+            **planner_eval(fields, also),
             "machine": machine(),
         }
     write_record(unit, record, records)
@@ -236,6 +238,7 @@ def _command(args: argparse.Namespace) -> str:
             f"--methods {' '.join(args.methods)}",
             *(f"--set {pair}" for pair in args.set),
             *(f"--eval-set {pair}" for pair in args.eval_set),
+            *([f"--eval-fresh {args.eval_fresh}"] if args.eval_fresh else []),
         ]
     )
 
@@ -285,9 +288,20 @@ def main(argv: list[str] | None = None) -> int:
         "e.g. threat_shield=false for a policy trained with the shield: each scenario's "
         "second table, and the records' evals",
     )
+    parser.add_argument(
+        "--eval-fresh",
+        type=int,
+        default=0,
+        metavar="N",
+        help="evaluate every run (and the planner) once more on N fresh episodes, seeded "
+        f"{FRESH_SEED:,} + the run's seed (with --eval-set, under its fields): each "
+        "scenario's second table, and the records' evals",
+    )
     args = parser.parse_args(argv)
     if args.episodes < 1 or args.eval_episodes < 1:
         raise ValueError("episodes: expected integer >= 1")
+    if args.eval_fresh < 0:
+        raise ValueError(f"eval-fresh: expected integer >= 0, got {args.eval_fresh}")
     if args.jobs < 1:
         raise ValueError(f"jobs: expected integer >= 1, got {args.jobs}")
     if any(s < 0 for s in args.seeds):
@@ -301,11 +315,12 @@ def main(argv: list[str] | None = None) -> int:
     for method in args.methods:  # validate everything before hours of training
         algo, extra = METHODS[method]
         learner_config(algo, {**overrides, **extra})
-    args.also = parse_eval_set(args.eval_set)
+    args.also = Reevaluation(parse_eval_set(args.eval_set), args.eval_fresh)
+    args.command = _command(args)
     for scenario in args.scenarios:
         trained = {k: v for k, v in overrides.items() if k in env_fields}
         scenario_config(scenario, **trained)
-        scenario_config(scenario, **evaluation_fields(trained, args.also))
+        scenario_config(scenario, **evaluation_fields(trained, args.also.fields))
     out, report = Path(args.out), Path(args.report)
     records = Path(args.records) if args.records else report.parent / "data" / report.stem
     units = grid(
@@ -321,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
         out=out,
         records=records,
         resume=args.resume,
-        command=_command(args),
+        command=args.command,
         also=args.also,
     )
     try:
@@ -351,7 +366,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1))
     if args.also:
-        tables = {"eval_set": eval_key(args.also), "tables": also}
+        tables = {"eval_set": args.also.key, "tables": also}
         (out / "results-eval-set.json").write_text(json.dumps(tables, indent=1))
     finite = all(
         math.isfinite(row["reward"]["mean"]) for rows in results.values() for row in rows.values()

@@ -1,6 +1,7 @@
-"""`swarmdeck reproduce --eval-set`: every run (and the planner) evaluated again under other
-environment fields, into the records' ``evals`` and each scenario's second table; runs
-recorded before it was asked for are evaluated from their checkpoints."""
+"""`swarmdeck reproduce --eval-set` and `--eval-fresh`: every run (and the planner) evaluated
+again under other environment fields or on fresh episodes, into the records' ``evals`` and
+each scenario's second table; runs recorded before it was asked for are evaluated from their
+checkpoints."""
 
 import json
 import shutil
@@ -123,3 +124,33 @@ def test_only_the_recorded_runs_own_checkpoint_is_evaluated(tmp_path: Path) -> N
     written["env_config"]["max_steps"] = 11
     config_file.write_text(json.dumps(written))
     assert not is_checkpoint_of(folder, spec)
+
+
+def test_runs_and_planner_are_evaluated_again_on_fresh_episodes(tmp_path: Path) -> None:
+    assert _grid(tmp_path) == 0
+    own = _record(tmp_path, "maddpg", 1)
+    # Asked for after the runs were recorded: evaluated from the checkpoints, training nothing.
+    assert _grid(tmp_path, "--eval-fresh", "3", "--eval-set", "max_steps=4") == 0
+    key = "max_steps=4, 3 fresh episodes"
+    record = _record(tmp_path, "maddpg", 1)
+    judged = record["evals"][key]
+    assert judged["episodes"] == 3
+    assert record["eval"] == own["eval"]
+    # Exactly the checkpoint's evaluation on 3 episodes seeded 20,000 + the run's seed: not
+    # the record's own evaluation seed (10,001), whose episodes differ.
+    folder = tmp_path / "runs/3a2o/maddpg/seed1"
+    direct = evaluate(3, checkpoint=folder, seed=20_001, overrides={"max_steps": 4})
+    own_seed = evaluate(3, checkpoint=folder, seed=10_001, overrides={"max_steps": 4})
+    for metric in ("capture_rate", "tec", "reward", "episode_length"):
+        assert judged["all"][metric]["mean"] == pytest.approx(direct["all"][metric]["mean"], 1e-3)
+    assert direct["all"]["reward"]["mean"] != own_seed["all"]["reward"]["mean"]
+    for planner in ("classical-full", "classical-incomplete"):
+        assert _record(tmp_path, planner, 0)["evals"][key]["episodes"] == 3
+
+    report = tmp_path / "docs" / "results.md"
+    text = report.read_text()
+    assert "on 3 fresh episodes per seed (`--eval-fresh`; seeded 20,000" in text
+    assert "--eval-set max_steps=4 --eval-fresh 3" in text
+    also = _tables(report)[f"Evaluated with `{key}`"]
+    assert set(also) == set(_tables(report)["3a2o"])
+    assert also["maddpg"][0] == "2"

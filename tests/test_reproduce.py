@@ -383,6 +383,7 @@ def test_block_means() -> None:
         (["--jobs", "0"], "jobs"),
         (["--scenarios", "4a4o"], "scenarios"),
         (["--seeds", "-1"], "seeds"),
+        (["--eval-fresh", "-5"], "eval-fresh"),
         (["--eval-set", "actor_lr=0.1"], "eval-set: unknown field 'actor_lr'"),
         (["--eval-set", "max_steps=0"], "max_steps"),
         (["--eval-set", "shield_penalty=1.0"], "shield_penalty"),  # refused without the shield
