@@ -250,6 +250,14 @@ class MaddpgConfig:
         lo=0.0,
         hi=2.0,
     )
+    planner_imitation_zone_pure: bool = spec(
+        False,
+        "Where planner_imitation_zone_trust stands the filter aside, leave the critic out "
+        "too: on those transitions the actor's loss is the planner's lesson alone, without "
+        "the critic's value of the actor's move, so that nothing pulls the actor off the "
+        "planner's detour there; further out the loss is as before. False: the critic's "
+        "value counts everywhere. Needs planner_imitation_zone_trust > 0.",
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
@@ -307,6 +315,12 @@ class MaddpgConfig:
                 "stands aside; needs planner_imitation > 0 and planner_imitation_filter=true, "
                 f"got planner_imitation={self.planner_imitation}, "
                 f"planner_imitation_filter={str(self.planner_imitation_filter).lower()}"
+            )
+        if self.planner_imitation_zone_pure and self.planner_imitation_zone_trust == 0:
+            raise ValueError(
+                "planner_imitation_zone_pure: leaves the critic out where "
+                "planner_imitation_zone_trust stands the filter aside, and that is 0 (nowhere); "
+                "set planner_imitation_zone_trust > 0 or leave planner_imitation_zone_pure at false"
             )
         if self.shield_imitation > 0 and self.n_step > 1:
             raise ValueError(

@@ -381,7 +381,9 @@ class MADDPG:
             logits = self.actor_logits(self.actor, batch, nxt=False)  # (N, b, 2)
             fresh = torch.tanh(logits)
             actor_q = self.own_action_value(batch, stored_in, fresh, stored_own)
-        per_agent = -actor_q.mean(1) + c.action_reg * logits.square().mean((1, 2))  # (N,)
+        share = planner_imitation.critic_share(c, self.env_config, batch["obs"])
+        valued = actor_q if share is None else actor_q * share
+        per_agent = -valued.mean(1) + c.action_reg * logits.square().mean((1, 2))  # (N,)
         if c.planner_imitation > 0:
             with torch.no_grad(), self.lowered():
                 keep = planner_imitation.taught_where(

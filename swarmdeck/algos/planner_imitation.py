@@ -7,7 +7,8 @@ move for every UAV at every step beside the policy (``teacher``); the replay sto
 the move the policy flew. The loss pulls each actor's fresh action toward the planner's on
 the sampled transitions, where the filter keeps them: where the UAV's critic values the
 planner's move above the actor's, and, with ``planner_imitation_zone_trust``, wherever the UAV
-is near a threat zone it sees. Shapes: N UAVs, b batch.
+is near a threat zone it sees; there, with ``planner_imitation_zone_pure``, the lesson alone
+makes the actor's loss. Shapes: N UAVs, b batch.
 """
 
 import math
@@ -84,6 +85,16 @@ def taught_where(
         margin = config.planner_imitation_zone_trust
         keep = keep | near_zones(env_config, batch["obs"], margin)
     return keep
+
+
+def critic_share(config: MaddpgConfig, env_config: EnvConfig, obs: Tensor) -> Tensor | None:
+    """(N, b) where the critic's value of the actor's move counts in the actor's loss: 0 with
+    ``planner_imitation_zone_pure`` on the pairs near a zone (``near_zones`` at the trust's
+    margin, on the stored observations ``obs`` (b, N, D)), 1 elsewhere; None for everywhere."""
+    if not config.planner_imitation_zone_pure:
+        return None
+    near = near_zones(env_config, obs, config.planner_imitation_zone_trust)
+    return (~near).to(obs.dtype)
 
 
 def planner_gap(fresh: Tensor, taught: Tensor, keep: Tensor | None) -> Tensor:

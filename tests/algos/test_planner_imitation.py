@@ -2,6 +2,7 @@
 with the Q-filter, which stands aside near the zones with ``planner_imitation_zone_trust``),
 and the planner's memory survives a checkpoint."""
 
+import copy
 import json
 import math
 from pathlib import Path
@@ -198,6 +199,50 @@ def test_zone_trust_teaches_near_the_zones_where_the_critic_refuses() -> None:
     assert torch.equal(keep, near)
 
 
+def first_actor_after_one_step(learner: MADDPG, scramble_critic: bool) -> list[torch.Tensor]:
+    """UAV 0's actor weights after one actor step on the stored transitions where UAV 0 is
+    near a zone, on a copy of ``learner``, its critic scrambled or not. Each actor learns
+    from its own loss alone (the other UAVs' critics see its stored action, not its fresh
+    one), so UAV 0's step sees only those transitions' pairs of UAV 0."""
+    learner = copy.deepcopy(learner)
+    if scramble_critic:
+        with torch.no_grad():
+            for p in learner.critic.parameters():
+                p.copy_(torch.randn_like(p))
+    batch = learner.buffer.sample(2048, torch.Generator().manual_seed(1))
+    margin = learner.config.planner_imitation_zone_trust
+    rows = planner_imitation.near_zones(learner.env_config, batch["obs"], margin)[0]
+    assert int(rows.sum()) >= 16
+    batch = {k: v[rows] for k, v in batch.items()}
+    learner._actor_step(batch, *learner.stored_inputs(batch))
+    return [p.detach()[0].clone() for p in learner.actor.parameters()]
+
+
+@pytest.mark.parametrize("pure", [True, False])
+def test_zone_pure_leaves_the_critic_out_near_the_zones(pure: bool) -> None:
+    env = make("3a2o", n_envs=16, seed=4)
+    config = small(
+        planner_imitation=1.0,
+        planner_imitation_zone_trust=0.2,
+        planner_imitation_zone_pure=pure,
+    )
+    learner = MADDPG(config, env.config, seed=0)
+    fill(learner, env, 60)
+    as_is = first_actor_after_one_step(learner, scramble_critic=False)
+    scrambled = first_actor_after_one_step(learner, scramble_critic=True)
+    same = all(torch.equal(a, b) for a, b in zip(as_is, scrambled, strict=True))
+    # Near the zones the lesson alone moves the actors: whatever the critic, the same step.
+    assert same == pure
+    obs = learner.buffer.sample(256, torch.Generator().manual_seed(2))["obs"]
+    share = planner_imitation.critic_share(config, env.config, obs)
+    if pure:
+        assert share is not None
+        near = planner_imitation.near_zones(env.config, obs, 0.2)
+        assert torch.equal(share, (~near).float())
+    else:
+        assert share is None
+
+
 def stored_inputs(
     learner: MADDPG, size: int = 64
 ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor | None]:
@@ -236,6 +281,7 @@ def test_a_run_reports_what_the_filter_kept(tmp_path: Path) -> None:
         ("planner_imitation_filter=false", "filter"),
         ("planner_imitation_zone_trust=0.1", "planner_imitation_zone_trust"),  # needs a weight
         ("planner_imitation_zone_trust=-0.1", "planner_imitation_zone_trust"),
+        ("planner_imitation_zone_pure=true", "planner_imitation_zone_pure"),  # needs the trust
     ],
 )
 def test_bad_values_are_refused_naming_the_field(
