@@ -49,14 +49,14 @@ def nearest_zone_edge(env_config: EnvConfig, obs: Tensor) -> Tensor:
     one, inf where it sees none."""
     c, layout = env_config, obs_layout(env_config)
     b, N, K = obs.shape[0], obs.shape[1], c.n_threats
+    if K == 0:
+        return torch.full((N, b), math.inf, device=obs.device)
     # The observed offsets to the zones' centres, all x then all y -> (b, N, K, 2).
     offsets = obs[..., layout["threat_offsets"]].reshape(b, N, 2, K).transpose(-1, -2)
     edge = torch.linalg.vector_norm(offsets * c.arena_half_size, dim=-1) - (
         c.threat_radius + c.uav_radius
     )
     seen = obs[..., layout["threat_visible"]] > 0.5
-    if K == 0:
-        return torch.full((N, b), math.inf, device=obs.device)
     return torch.where(seen, edge, math.inf).amin(-1).transpose(0, 1)
 
 
