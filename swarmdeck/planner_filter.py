@@ -8,8 +8,10 @@ Q-filter asks of a replayed transition (``planner_imitation.q_filter``): does th
 value the planner's move above its actor's? It bins the answers by how far the UAV is from
 the contact edge of the nearest threat zone it sees (the zone's radius plus its own; below 0
 it is inside), and reports for each bin the share of UAV-steps, the share the filter would
-keep, the squared gap between the two moves where it keeps and where it refuses, and the
-critic's value of the planner's move less the actor's.
+keep, the squared gap between the two moves where it keeps and where it refuses, how that gap
+splits into speed (the actor's speed command less the planner's) and turn (the two turn
+commands' absolute difference), and the critic's value of the planner's move less the
+actor's.
 
 Any learner can be asked, with or without ``planner_imitation`` in its training: the verdict
 needs only its critic. A critic that prices an entry too cheaply would refuse the planner's
@@ -70,7 +72,7 @@ def planner_filter(
     c = env.config
     learner.begin(episodes)
     running = torch.ones(episodes, dtype=torch.bool, device=env.device)
-    bins, kept, gaps, advantages = [], [], [], []
+    bins, kept, gaps, advantages, differences = [], [], [], [], []
     obs = env.obs
     for _ in range(c.max_steps):
         taught = teacher.act(env)  # (B, N, 2), from the state before the move
@@ -85,12 +87,13 @@ def planner_filter(
         actor_q = value(fresh)
         advantage = planner_imitation.planner_advantage(value, taught, actor_q)  # (N, B)
         keep = planner_imitation.q_filter(advantage)
-        gap = (fresh - taught.transpose(0, 1)).square().sum(-1)
+        difference = fresh - taught.transpose(0, 1)  # (N, B, 2): speed, turn
         live = running[None].expand_as(keep)
         bins.append(edge_bin(nearest)[live])
         kept.append(keep[live])
-        gaps.append(gap[live])
+        gaps.append(difference.square().sum(-1)[live])
         advantages.append(advantage[live])
+        differences.append(difference[live])
         running &= ~out.done
         obs = out.obs
         if not bool(running.any()):
@@ -104,6 +107,7 @@ def planner_filter(
         torch.cat(kept),
         torch.cat(gaps),
         torch.cat(advantages),
+        torch.cat(differences),
     )
 
 
@@ -116,8 +120,10 @@ def _report(
     kept: Tensor,
     gaps: Tensor,
     advantages: Tensor,
+    differences: Tensor,
 ) -> dict[str, Any]:
-    """The verdicts (one per UAV-step, each flat) summed up per bin."""
+    """The verdicts (one per UAV-step, each flat; ``differences`` (steps, 2): the actor's
+    move less the planner's) summed up per bin."""
 
     def mean(values: Tensor) -> float | None:
         return float(values.mean()) if values.numel() else None
@@ -134,6 +140,8 @@ def _report(
                 "kept": mean(keep.float()),
                 "gap_kept": mean(gaps[here][keep]),
                 "gap_refused": mean(gaps[here][~keep]),
+                "speed_over_planner": mean(differences[here][:, 0]),
+                "turn_gap": mean(differences[here][:, 1].abs()),
                 "planner_minus_actor_q": mean(advantages[here]),
             }
         )
@@ -161,13 +169,14 @@ def describe(report: dict[str, Any]) -> str:
         f"{report['uav_steps']} UAV-steps",
         "",
         "| nearest zone's contact edge | share of UAV-steps | kept | squared gap kept / refused "
-        "| Q(planner) - Q(actor) |",
-        "|---|---|---|---|---|",
+        "| speed: actor - planner | turn: abs(actor - planner) | Q(planner) - Q(actor) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for row in report["bins"]:
         lines.append(
             f"| {row['bin']} | {row['share']:.3f} | {figure(row['kept'])} | "
             f"{figure(row['gap_kept'], 2)} / {figure(row['gap_refused'], 2)} | "
+            f"{figure(row['speed_over_planner'], 2)} | {figure(row['turn_gap'], 2)} | "
             f"{figure(row['planner_minus_actor_q'])} |"
         )
     return "\n".join(lines)

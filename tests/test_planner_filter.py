@@ -55,13 +55,13 @@ SCENE: dict[str, Any] = {"max_steps": 40}
 EPISODES, SEED = 8, 5
 
 
-def expected_by_bin() -> dict[str, list[float]]:
-    """Each bin's planner turns, found apart from the module: the same episodes flown
+def expected_by_bin() -> dict[str, list[tuple[float, float]]]:
+    """Each bin's planner moves (speed, turn), found apart from the module: the same episodes flown
     straight, the planner beside, and the nearest zone's contact edge from the true
     positions, a zone seen when its centre lies within sensing_range + threat_radius."""
     env = make("3a2o", n_envs=EPISODES, seed=SEED, auto_reset=False, **SCENE)
     c, teacher = env.config, planner_imitation.teacher(env.config)
-    turns: dict[str, list[float]] = {name: [] for name in bin_names()}
+    moves: dict[str, list[tuple[float, float]]] = {name: [] for name in bin_names()}
     running = [True] * EPISODES
     for _ in range(c.max_steps):
         taught = teacher.act(env)
@@ -79,12 +79,12 @@ def expected_by_bin() -> dict[str, list[float]]:
                 else:
                     lower = max(e for e in EDGES if e <= edge)
                     name = bin_names()[EDGES.index(lower) + 1]
-                turns[name].append(float(taught[b, i, 1]))
+                moves[name].append((float(taught[b, i, 0]), float(taught[b, i, 1])))
         out = env.step(TurnLover.straight(EPISODES, c.n_uavs))
         running = [r and not d for r, d in zip(running, out.done.tolist(), strict=True)]
         if not any(running):
             break
-    return turns
+    return moves
 
 
 def test_the_verdicts_are_the_filters_at_each_distance(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -93,16 +93,19 @@ def test_the_verdicts_are_the_filters_at_each_distance(monkeypatch: pytest.Monke
     saved = {"algo": "maddpg", "scenario": "3a2o", "env_config": SCENE}
     monkeypatch.setattr(module, "load_learner", lambda checkpoint: (learner, saved))
     report = module.planner_filter(Path("unused"), EPISODES, seed=SEED)
-    turns = expected_by_bin()
-    total = sum(len(t) for t in turns.values())
+    moves = expected_by_bin()
+    total = sum(len(m) for m in moves.values())
     assert report["uav_steps"] == total
-    assert sum(1 for t in turns.values() if t) >= 3  # straight flights pass near some zones
+    assert sum(1 for m in moves.values() if m) >= 3  # straight flights pass near some zones
     for row in report["bins"]:
-        mine = turns[row["bin"]]
+        mine = [turn for _, turn in moves[row["bin"]]]
+        speeds = [speed for speed, _ in moves[row["bin"]]]
         assert row["uav_steps"] == len(mine)
         assert row["share"] == pytest.approx(len(mine) / total)
         if not mine:
             assert row["kept"] is None
+            assert row["speed_over_planner"] is None
+            assert row["turn_gap"] is None
             continue
         left = [t for t in mine if t > 0]  # the critic rates a left turn above straight on
         assert row["kept"] == pytest.approx(len(left) / len(mine))
@@ -110,7 +113,11 @@ def test_the_verdicts_are_the_filters_at_each_distance(monkeypatch: pytest.Monke
         # The gap: (1 - planner speed)^2 + planner turn^2; kept means a left turn.
         if left:
             assert row["gap_kept"] >= min(t * t for t in left) - 1e-5
-    kept_steps = sum(1 for t in turns.values() for x in t if x > 0)
+        # Its parts: the actor flies straight at full speed (0.999 after its tanh).
+        over = sum(0.999 - v for v in speeds) / len(speeds)
+        assert row["speed_over_planner"] == pytest.approx(over, abs=1e-4)
+        assert row["turn_gap"] == pytest.approx(sum(abs(t) for t in mine) / len(mine), abs=1e-4)
+    kept_steps = sum(1 for m in moves.values() for _, turn in m if turn > 0)
     assert report["kept"] == pytest.approx(kept_steps / total)
 
 
@@ -160,6 +167,7 @@ def test_the_command_line_reports_every_bin(
     text = capsys.readouterr().out
     assert "the filter keeps the planner's move on" in text
     assert "| nearest zone's contact edge |" in text
+    assert "| speed: actor - planner | turn: abs(actor - planner) |" in text
 
 
 @pytest.mark.parametrize(
