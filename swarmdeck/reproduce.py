@@ -258,6 +258,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--jobs", type=int, default=1, help="training runs at a time")
     parser.add_argument(
+        "--threads",
+        type=int,
+        help="torch threads per training run (default: 1 with --jobs above 1, else torch's, "
+        "one per core); 1 where other jobs share the cores, whose threads would otherwise "
+        "wait on each other",
+    )
+    parser.add_argument(
         "--resume",
         action="store_true",
         help="continue each unrecorded run from its checkpoint under --out",
@@ -340,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
         also=args.also,
     )
     try:
-        run_units(todo, run, args.jobs)
+        run_units(todo, run, args.jobs, args.threads)
     except (KeyboardInterrupt, RunStoppedError) as stop:
         print(
             f"reproduce: stopped{f' ({stop})' if str(stop) else ''}; every run that was "

@@ -55,14 +55,15 @@ def next_fitting(pending: list[int], running: list[int], budget: float) -> int |
     return next((i for i, need in enumerate(pending) if used + need <= budget), None)
 
 
-def _worker_init() -> None:
-    """One torch thread per worker process: ``jobs`` runs share the cores. A Ctrl-C at the
-    terminal is for a worker's run, which hears it (``stop_on_interrupt``): an idle worker
-    ignores it, where it would die and break the pool."""
+def _worker_init(threads: int) -> None:
+    """``threads`` torch threads per worker process (1 unless asked: ``jobs`` runs share the
+    cores). A Ctrl-C at the terminal is for a worker's run, which hears it
+    (``stop_on_interrupt``): an idle worker ignores it, where it would die and break the
+    pool."""
     import torch
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
 
 
 @contextmanager
@@ -83,17 +84,25 @@ def interrupted_by_signals() -> Iterator[None]:
         yield
 
 
-def run_units(units: list[Unit], run: Callable[[Unit], Path], jobs: int) -> None:
-    """``run`` every unit in order, ``jobs`` at a time in worker processes (one torch thread
-    each) when more than one, never more at once than the machine's memory holds. ``run``
-    must be picklable (a module-level function, or a ``functools.partial`` of one). SIGINT
-    or SIGTERM stops it (``interrupted_by_signals``): a run training then stops after its
-    step with a checkpoint (``stop_on_interrupt``), and KeyboardInterrupt is raised here."""
+def run_units(
+    units: list[Unit], run: Callable[[Unit], Path], jobs: int, threads: int | None = None
+) -> None:
+    """``run`` every unit in order, ``jobs`` at a time in worker processes when more than
+    one, never more at once than the machine's memory holds. Each run has ``threads`` torch
+    threads; None: one in each worker, and torch's own count (one per core) for runs made
+    one at a time in this process. ``run`` must be picklable (a module-level function, or a
+    ``functools.partial`` of one). SIGINT or SIGTERM stops it (``interrupted_by_signals``):
+    a run training then stops after its step with a checkpoint (``stop_on_interrupt``), and
+    KeyboardInterrupt is raised here."""
+    if threads is not None and threads < 1:
+        raise ValueError(f"threads: expected integer >= 1, got {threads}")
     with interrupted_by_signals():
-        _run_units(units, run, jobs)
+        _run_units(units, run, jobs, threads)
 
 
-def _run_units(units: list[Unit], run: Callable[[Unit], Path], jobs: int) -> None:
+def _run_units(
+    units: list[Unit], run: Callable[[Unit], Path], jobs: int, threads: int | None
+) -> None:
     budget = available_bytes() or math.inf
     need = {id(unit): unit_bytes(unit) for unit in units}
     for unit in units:
@@ -105,12 +114,16 @@ def _run_units(units: list[Unit], run: Callable[[Unit], Path], jobs: int) -> Non
                 file=sys.stderr,
             )
     if jobs <= 1 or len(units) <= 1:
+        if threads is not None:
+            import torch
+
+            torch.set_num_threads(threads)
         for unit in units:
             run(unit)
         return
     # Spawned, not forked: torch's thread pools do not survive a fork.
     with ProcessPoolExecutor(
-        jobs, mp_context=get_context("spawn"), initializer=_worker_init
+        jobs, mp_context=get_context("spawn"), initializer=_worker_init, initargs=(threads or 1,)
     ) as pool:
         pending = list(units)
         running: dict[Future[Path], int] = {}

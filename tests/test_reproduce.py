@@ -2,6 +2,7 @@
 records that let a grid grow over several calls."""
 
 import contextlib
+import functools
 import json
 import os
 import signal
@@ -19,7 +20,7 @@ from swarmdeck.figures import image_tag
 from swarmdeck.records import Unit, block_means, grid, machine
 from swarmdeck.report import coverage
 from swarmdeck.reproduce import main
-from swarmdeck.scheduler import next_fitting, unit_bytes
+from swarmdeck.scheduler import next_fitting, run_units, unit_bytes
 from tests.grid import grid_args
 from tests.support import wait_for
 
@@ -295,6 +296,31 @@ def test_a_stopped_grid_leaves_checkpoints_to_resume_and_no_record(
     assert not list((tmp_path / "docs/data/results").glob("*/*/seed*.json"))  # nothing recorded
 
 
+def write_threads(unit: Unit, out: Path) -> Path:
+    """A run that trains nothing: it writes down how many torch threads it was given."""
+    path = out / f"seed{unit.seed}.threads"
+    path.write_text(str(torch.get_num_threads()))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("jobs", "threads", "expected"),
+    [(2, None, 1), (2, 2, 2), (1, 1, 1), (1, None, torch.get_num_threads())],
+)
+def test_each_run_gets_the_threads_asked_for(
+    tmp_path: Path, jobs: int, threads: int | None, expected: int
+) -> None:
+    # Runs side by side get one thread each unless told, so that their threads do not wait
+    # on each other; runs one at a time get torch's own count unless told.
+    units = grid(["3a2o"], [0, 1], ["maddpg"], 1, 1, {})
+    before = torch.get_num_threads()
+    try:
+        run_units(units, functools.partial(write_threads, out=tmp_path), jobs, threads)
+    finally:
+        torch.set_num_threads(before)
+    assert [(tmp_path / f"seed{k}.threads").read_text() for k in (0, 1)] == [str(expected)] * 2
+
+
 def test_two_reports_never_share_a_picture() -> None:
     tags = {
         image_tag(scenario, Path(report))
@@ -381,6 +407,7 @@ def test_block_means() -> None:
     [
         (["--set", "n_uavs=0"], "n_uavs"),
         (["--jobs", "0"], "jobs"),
+        (["--threads", "0"], "threads"),
         (["--scenarios", "4a4o"], "scenarios"),
         (["--seeds", "-1"], "seeds"),
         (["--eval-fresh", "-5"], "eval-fresh"),
