@@ -27,11 +27,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.episodes is not None:
         overrides["episodes"] = args.episodes
     if args.threads is not None:
-        if args.threads < 1:
-            raise ValueError(f"threads: expected integer >= 1, got {args.threads}")
-        import torch
+        from swarmdeck.scheduler import set_threads
 
-        torch.set_num_threads(args.threads)
+        set_threads(args.threads)
     spec = TrainSpec(
         algo=args.algo,
         scenario=args.scenario,

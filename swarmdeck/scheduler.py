@@ -66,6 +66,15 @@ def _worker_init(threads: int) -> None:
     torch.set_num_threads(threads)
 
 
+def set_threads(threads: int) -> None:
+    """This process's torch threads (``--threads``), refused below 1 naming the flag."""
+    if threads < 1:
+        raise ValueError(f"threads: expected integer >= 1, got {threads}")
+    import torch
+
+    torch.set_num_threads(threads)
+
+
 @contextmanager
 def interrupted_by_signals() -> Iterator[None]:
     """While inside, SIGINT and SIGTERM raise KeyboardInterrupt (named after the signal), and
@@ -88,14 +97,14 @@ def run_units(
     units: list[Unit], run: Callable[[Unit], Path], jobs: int, threads: int | None = None
 ) -> None:
     """``run`` every unit in order, ``jobs`` at a time in worker processes when more than
-    one, never more at once than the machine's memory holds. Each run has ``threads`` torch
-    threads; None: one in each worker, and torch's own count (one per core) for runs made
-    one at a time in this process. ``run`` must be picklable (a module-level function, or a
-    ``functools.partial`` of one). SIGINT or SIGTERM stops it (``interrupted_by_signals``):
-    a run training then stops after its step with a checkpoint (``stop_on_interrupt``), and
-    KeyboardInterrupt is raised here."""
-    if threads is not None and threads < 1:
-        raise ValueError(f"threads: expected integer >= 1, got {threads}")
+    one, never more at once than the machine's memory holds. Each run, and this process, has
+    ``threads`` torch threads; None: one in each worker, and torch's own count (one per
+    core) for runs made one at a time in this process. ``run`` must be picklable (a
+    module-level function, or a ``functools.partial`` of one). SIGINT or SIGTERM stops it
+    (``interrupted_by_signals``): a run training then stops after its step with a checkpoint
+    (``stop_on_interrupt``), and KeyboardInterrupt is raised here."""
+    if threads is not None:
+        set_threads(threads)  # refused before any run starts; the workers get the same
     with interrupted_by_signals():
         _run_units(units, run, jobs, threads)
 
@@ -114,10 +123,6 @@ def _run_units(
                 file=sys.stderr,
             )
     if jobs <= 1 or len(units) <= 1:
-        if threads is not None:
-            import torch
-
-            torch.set_num_threads(threads)
         for unit in units:
             run(unit)
         return
