@@ -82,7 +82,6 @@ bench-train: $(STAMP)
 	$(PEER_VENV)/bin/python -m pip install --quiet -c bench/peer-constraints.txt torch agilerl peft
 	$(BIN)/python bench/train_throughput.py
 
-## Regenerate the reference pages (docs/config.md, docs/metrics.md) from the code.
 ## The paper's comparison (Table 1 budget, 5 seeds, every scenario) -> docs/results.md. Days
 ## on 2 cores; it resumes from checkpoints and skips every run already recorded under
 ## docs/data/results/, so it can be stopped and started again.
@@ -90,6 +89,7 @@ reproduce: $(STAMP)
 	OMP_NUM_THREADS=1 $(BIN)/swarmdeck reproduce --resume --jobs $(or $(JOBS),2)
 	$(BIN)/swarmdeck summary
 
+## Regenerate the reference pages (docs/config.md, docs/metrics.md) from the code.
 docs: $(STAMP)
 	$(BIN)/python -m swarmdeck.docs docs
 

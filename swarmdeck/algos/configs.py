@@ -258,6 +258,16 @@ class MaddpgConfig:
         "planner's detour there; further out the loss is as before. False: the critic's "
         "value counts everywhere. Needs planner_imitation_zone_trust > 0.",
     )
+    planner_imitation_zone_weight: float = spec(
+        1.0,
+        "The lesson's weight where planner_imitation_zone_trust stands the filter aside (the "
+        "UAV within its margin of a zone it sees, or inside one), as a multiple of "
+        "planner_imitation: above 1 the planner's detours weigh more than its moves further "
+        "out, which make most of a batch. 1: the same weight everywhere. Other values need "
+        "planner_imitation_zone_trust > 0.",
+        lo=0.0,
+        hi=1e4,
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
@@ -315,6 +325,12 @@ class MaddpgConfig:
                 "stands aside; needs planner_imitation > 0 and planner_imitation_filter=true, "
                 f"got planner_imitation={self.planner_imitation}, "
                 f"planner_imitation_filter={str(self.planner_imitation_filter).lower()}"
+            )
+        if self.planner_imitation_zone_weight != 1 and self.planner_imitation_zone_trust == 0:
+            raise ValueError(
+                "planner_imitation_zone_weight: weighs the lesson where "
+                "planner_imitation_zone_trust stands the filter aside, and that is 0 (nowhere); "
+                "set planner_imitation_zone_trust > 0 or leave planner_imitation_zone_weight at 1"
             )
         if self.planner_imitation_zone_pure and self.planner_imitation_zone_trust == 0:
             raise ValueError(

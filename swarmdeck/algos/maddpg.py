@@ -381,21 +381,21 @@ class MADDPG:
             logits = self.actor_logits(self.actor, batch, nxt=False)  # (N, b, 2)
             fresh = torch.tanh(logits)
             actor_q = self.own_action_value(batch, stored_in, fresh, stored_own)
-        share = planner_imitation.critic_share(c, self.env_config, batch["obs"])
+        near = planner_imitation.near_where(c, self.env_config, batch["obs"])
+        share = planner_imitation.critic_share(c, near)
         valued = actor_q if share is None else actor_q * share
         per_agent = -valued.mean(1) + c.action_reg * logits.square().mean((1, 2))  # (N,)
         if c.planner_imitation > 0:
+
+            def value(own: Tensor) -> Tensor:  # every UAV's critic, its own action ``own``
+                return self.own_action_value(batch, stored_in, own, stored_own)
+
             with torch.no_grad(), self.lowered():
-                keep = planner_imitation.taught_where(
-                    c,
-                    self.env_config,
-                    batch,
-                    lambda a: self.own_action_value(batch, stored_in, a, stored_own),
-                    actor_q.detach(),
-                )
+                keep = planner_imitation.taught_where(c, batch, value, actor_q.detach(), near)
             self.last_teacher_kept = planner_imitation.kept_share(keep)
+            lesson = planner_imitation.lesson_weight(c, keep, near)
             per_agent = per_agent + c.planner_imitation * planner_imitation.planner_gap(
-                fresh, batch["teacher_action"], keep
+                fresh, batch["teacher_action"], lesson
             )
         if c.shield_imitation > 0:
             weight = c.shield_imitation

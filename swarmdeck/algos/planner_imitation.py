@@ -8,7 +8,8 @@ the move the policy flew. The loss pulls each actor's fresh action toward the pl
 the sampled transitions, where the filter keeps them: where the UAV's critic values the
 planner's move above the actor's, and, with ``planner_imitation_zone_trust``, wherever the UAV
 is near a threat zone it sees; there, with ``planner_imitation_zone_pure``, the lesson alone
-makes the actor's loss. Shapes: N UAVs, b batch.
+makes the actor's loss, and ``planner_imitation_zone_weight`` weighs the lesson more (or
+less) than elsewhere. Shapes: N UAVs, b batch.
 """
 
 import math
@@ -62,48 +63,65 @@ def nearest_zone_edge(env_config: EnvConfig, obs: Tensor) -> Tensor:
 
 def near_zones(env_config: EnvConfig, obs: Tensor, margin: float) -> Tensor:
     """(N, b) where a UAV's observation (``obs`` (b, N, D)) shows it a threat zone whose
-    contact edge lies less than ``margin`` away, or the UAV inside one: where
-    ``planner_imitation_zone_trust`` teaches the planner's move whatever the critic says."""
+    contact edge lies less than ``margin`` away, or the UAV inside one."""
     return nearest_zone_edge(env_config, obs) < margin
+
+
+def near_where(config: MaddpgConfig, env_config: EnvConfig, obs: Tensor) -> Tensor | None:
+    """(N, b) the pairs of the stored observations ``obs`` (b, N, D) that are near a zone at
+    ``planner_imitation_zone_trust``'s margin (``near_zones``), None without the trust: where
+    the filter stands aside, the critic's term leaves with ``planner_imitation_zone_pure``,
+    and the lesson weighs ``planner_imitation_zone_weight``."""
+    if config.planner_imitation_zone_trust == 0:
+        return None
+    return near_zones(env_config, obs, config.planner_imitation_zone_trust)
 
 
 def taught_where(
     config: MaddpgConfig,
-    env_config: EnvConfig,
     batch: dict[str, Tensor],
     value: Callable[[Tensor], Tensor],
     actor_q: Tensor,
+    near: Tensor | None,
 ) -> Tensor | None:
     """(N, b) the (agent, transition) pairs the lesson teaches on, None for all of them
     (without ``planner_imitation_filter``): where the Q-filter keeps the planner's move
-    (``value`` and ``actor_q`` as in ``planner_advantage``), and, with
-    ``planner_imitation_zone_trust``, wherever the UAV is that near a zone it sees."""
+    (``value`` and ``actor_q`` as in ``planner_advantage``), and wherever ``near`` (from
+    ``near_where``) holds."""
     if not config.planner_imitation_filter:
         return None
     keep = q_filter(planner_advantage(value, batch["teacher_action"], actor_q))
-    if config.planner_imitation_zone_trust > 0:
-        margin = config.planner_imitation_zone_trust
-        keep = keep | near_zones(env_config, batch["obs"], margin)
-    return keep
+    return keep if near is None else keep | near
 
 
-def critic_share(config: MaddpgConfig, env_config: EnvConfig, obs: Tensor) -> Tensor | None:
+def critic_share(config: MaddpgConfig, near: Tensor | None) -> Tensor | None:
     """(N, b) where the critic's value of the actor's move counts in the actor's loss: 0 with
-    ``planner_imitation_zone_pure`` on the pairs near a zone (``near_zones`` at the trust's
-    margin, on the stored observations ``obs`` (b, N, D)), 1 elsewhere; None for everywhere."""
-    if not config.planner_imitation_zone_pure:
+    ``planner_imitation_zone_pure`` on the pairs ``near`` (from ``near_where``) holds, 1
+    elsewhere; None for everywhere."""
+    if not config.planner_imitation_zone_pure or near is None:
         return None
-    near = near_zones(env_config, obs, config.planner_imitation_zone_trust)
-    return (~near).to(obs.dtype)
+    return (~near).float()
 
 
-def planner_gap(fresh: Tensor, taught: Tensor, keep: Tensor | None) -> Tensor:
+def lesson_weight(config: MaddpgConfig, keep: Tensor | None, near: Tensor | None) -> Tensor | None:
+    """(N, b) each pair's weight in the lesson, as a multiple of ``planner_imitation``: 0
+    where the filter refuses the planner (``keep`` from ``taught_where``),
+    ``planner_imitation_zone_weight`` on the pairs ``near`` holds, 1 elsewhere; None for 1
+    everywhere."""
+    weight = None if keep is None else keep.float()
+    if near is not None and config.planner_imitation_zone_weight != 1:
+        zone = torch.where(near, config.planner_imitation_zone_weight, 1.0)
+        weight = zone if weight is None else weight * zone
+    return weight
+
+
+def planner_gap(fresh: Tensor, taught: Tensor, weight: Tensor | None) -> Tensor:
     """(N,) the loss per agent: the mean over the batch of the squared distance of each fresh
-    action (``fresh`` (N, b, 2)) to the planner's stored one (``taught`` (b, N, 2)), on the
-    transitions ``keep`` (N, b) holds (all of them when None)."""
+    action (``fresh`` (N, b, 2)) to the planner's stored one (``taught`` (b, N, 2)), each pair
+    weighed by ``weight`` (N, b) (``lesson_weight``; 1 when None)."""
     gap = (fresh - taught.transpose(0, 1)).square().sum(-1)  # (N, b)
-    if keep is not None:
-        gap = gap * keep.to(gap.dtype)
+    if weight is not None:
+        gap = gap * weight.to(gap.dtype)
     return gap.mean(1)
 
 

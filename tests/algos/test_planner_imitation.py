@@ -190,10 +190,10 @@ def test_zone_trust_teaches_near_the_zones_where_the_critic_refuses() -> None:
     # Which pairs exactly: those near a zone, the Q-filter's verdict being "refuse" elsewhere.
     keep = planner_imitation.taught_where(
         config,
-        env.config,
         batch,
         lambda a: learner.own_action_value(batch, stored_in, a, stored_own),
         torch.zeros(near.shape),
+        planner_imitation.near_where(config, env.config, batch["obs"]),
     )
     assert keep is not None
     assert torch.equal(keep, near)
@@ -234,13 +234,50 @@ def test_zone_pure_leaves_the_critic_out_near_the_zones(pure: bool) -> None:
     # Near the zones the lesson alone moves the actors: whatever the critic, the same step.
     assert same == pure
     obs = learner.buffer.sample(256, torch.Generator().manual_seed(2))["obs"]
-    share = planner_imitation.critic_share(config, env.config, obs)
+    share = planner_imitation.critic_share(
+        config, planner_imitation.near_where(config, env.config, obs)
+    )
     if pure:
         assert share is not None
         near = planner_imitation.near_zones(env.config, obs, 0.2)
         assert torch.equal(share, (~near).float())
     else:
         assert share is None
+
+
+@pytest.mark.parametrize("zone_weight", [0.0, 1.0, 4.0])
+def test_zone_weight_weighs_the_lesson_near_the_zones(zone_weight: float) -> None:
+    env = make("3a2o", n_envs=16, seed=4)
+    config = small(
+        planner_imitation=2.0,
+        planner_imitation_zone_trust=0.1,
+        planner_imitation_zone_weight=zone_weight,
+    )
+    learner = MADDPG(config, env.config, seed=0)
+    fill(learner, env, 40)
+    for p in learner.critic.parameters():  # a critic that ties every move: Q = 0, no gradient
+        p.data.zero_()
+    batch, stored_in, stored_own = stored_inputs(learner, 1024)
+    near = planner_imitation.near_zones(env.config, batch["obs"], 0.1)  # (N, b)
+    assert 0 < int(near.sum()) < near.numel()
+    with torch.no_grad():
+        logits = learner.actor_logits(learner.actor, batch, nxt=False)
+        gap = (torch.tanh(logits) - batch["teacher_action"].transpose(0, 1)).square().sum(-1)
+    # The filter refuses every tie, so the lesson is taught near the zones alone, weighed there.
+    by_hand = 2.0 * zone_weight * (gap * near).mean(1) + 1e-3 * logits.square().mean((1, 2))
+    loss = learner._actor_step(batch, stored_in, stored_own)
+    assert loss == pytest.approx(float(by_hand.mean()), rel=1e-5)
+    # Each pair's weight: 0 where the filter refuses, zone_weight near a zone, 1 further out.
+    keep = torch.rand(near.shape, generator=torch.Generator().manual_seed(3)) < 0.5
+    weight = planner_imitation.lesson_weight(config, keep, near)
+    assert weight is not None
+    assert torch.equal(weight, keep * torch.where(near, zone_weight, 1.0))
+    free = planner_imitation.lesson_weight(config, None, near)  # without the filter
+    if zone_weight == 1.0:
+        assert free is None
+    else:
+        assert free is not None
+        assert torch.equal(free, torch.where(near, zone_weight, 1.0))
 
 
 def stored_inputs(
@@ -282,6 +319,8 @@ def test_a_run_reports_what_the_filter_kept(tmp_path: Path) -> None:
         ("planner_imitation_zone_trust=0.1", "planner_imitation_zone_trust"),  # needs a weight
         ("planner_imitation_zone_trust=-0.1", "planner_imitation_zone_trust"),
         ("planner_imitation_zone_pure=true", "planner_imitation_zone_pure"),  # needs the trust
+        ("planner_imitation_zone_weight=5", "planner_imitation_zone_weight"),  # the trust too
+        ("planner_imitation_zone_weight=-1", "planner_imitation_zone_weight"),
     ],
 )
 def test_bad_values_are_refused_naming_the_field(
