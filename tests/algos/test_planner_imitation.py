@@ -127,16 +127,22 @@ def test_the_loss_pulls_the_actors_toward_the_planner(weight: float) -> None:
         assert after > 0.8 * before  # (measured: 1.59 -> 3.07)
 
 
+def tied(config: MaddpgConfig, steps: int) -> tuple[MADDPG, UAVSwarmEnv]:
+    """A learner on 3a2o with ``steps`` stored steps and a critic that ties every move (its
+    weights all 0: Q = 0 whatever the action, so no gradient and a Q-filter that refuses)."""
+    env = make("3a2o", n_envs=16, seed=4)
+    learner = MADDPG(config, env.config, seed=0)
+    fill(learner, env, steps)
+    for p in learner.critic.parameters():
+        p.data.zero_()
+    return learner, env
+
+
 def test_the_filter_teaches_nothing_where_the_critic_ties() -> None:
-    learners = []
-    for use_filter in (True, False):
-        env = make("3a2o", n_envs=16, seed=4)
-        config = small(planner_imitation=20.0, planner_imitation_filter=use_filter)
-        learner = MADDPG(config, env.config, seed=0)
-        fill(learner, env, 10)
-        for p in learner.critic.parameters():  # a critic that values every action at 0
-            p.data.zero_()
-        learners.append(learner)
+    learners = [
+        tied(small(planner_imitation=20.0, planner_imitation_filter=use_filter), 10)[0]
+        for use_filter in (True, False)
+    ]
     filtered, free = (learner._actor_step(*stored_inputs(learner)) for learner in learners)
     assert learners[0].last_teacher_kept == 0.0  # the planner's move is never rated above
     assert learners[1].last_teacher_kept == 1.0
@@ -176,12 +182,8 @@ def test_near_zones_reads_what_each_uav_sees(margin: float) -> None:
 
 
 def test_zone_trust_teaches_near_the_zones_where_the_critic_refuses() -> None:
-    env = make("3a2o", n_envs=16, seed=4)
     config = small(planner_imitation=20.0, planner_imitation_zone_trust=0.1)
-    learner = MADDPG(config, env.config, seed=0)
-    fill(learner, env, 40)
-    for p in learner.critic.parameters():  # a critic that ties every move: the filter refuses
-        p.data.zero_()
+    learner, env = tied(config, 40)  # the filter refuses everywhere
     batch, stored_in, stored_own = stored_inputs(learner, 1024)
     near = planner_imitation.near_zones(env.config, batch["obs"], 0.1)
     assert 0 < int(near.sum()) < near.numel()
@@ -247,16 +249,12 @@ def test_zone_pure_leaves_the_critic_out_near_the_zones(pure: bool) -> None:
 
 @pytest.mark.parametrize("zone_weight", [0.0, 1.0, 4.0])
 def test_zone_weight_weighs_the_lesson_near_the_zones(zone_weight: float) -> None:
-    env = make("3a2o", n_envs=16, seed=4)
     config = small(
         planner_imitation=2.0,
         planner_imitation_zone_trust=0.1,
         planner_imitation_zone_weight=zone_weight,
     )
-    learner = MADDPG(config, env.config, seed=0)
-    fill(learner, env, 40)
-    for p in learner.critic.parameters():  # a critic that ties every move: Q = 0, no gradient
-        p.data.zero_()
+    learner, env = tied(config, 40)  # Q = 0: no gradient from the critic, the filter refuses
     batch, stored_in, stored_own = stored_inputs(learner, 1024)
     near = planner_imitation.near_zones(env.config, batch["obs"], 0.1)  # (N, b)
     assert 0 < int(near.sum()) < near.numel()
@@ -264,7 +262,8 @@ def test_zone_weight_weighs_the_lesson_near_the_zones(zone_weight: float) -> Non
         logits = learner.actor_logits(learner.actor, batch, nxt=False)
         gap = (torch.tanh(logits) - batch["teacher_action"].transpose(0, 1)).square().sum(-1)
     # The filter refuses every tie, so the lesson is taught near the zones alone, weighed there.
-    by_hand = 2.0 * zone_weight * (gap * near).mean(1) + 1e-3 * logits.square().mean((1, 2))
+    penalty = config.action_reg * logits.square().mean((1, 2))
+    by_hand = 2.0 * zone_weight * (gap * near).mean(1) + penalty
     loss = learner._actor_step(batch, stored_in, stored_own)
     assert loss == pytest.approx(float(by_hand.mean()), rel=1e-5)
     # Each pair's weight: 0 where the filter refuses, zone_weight near a zone, 1 further out.
