@@ -8,12 +8,17 @@ SQLite settings, chosen for one writer process (the backend) and many readers:
   10x per one-row write such as a heartbeat (docs/operations.md). We accept losing the last
   moments of metrics to a power cut.
 - ``busy_timeout=10000``: a second process (a migration, a CLI) waits instead of failing.
+  One lock skips that wait: the switch of a new file to WAL upgrades a read to a write, and
+  SQLite refuses such an upgrade at once, without the busy handler, while another connection
+  writes (three servers starting on one new file met it in CI). ``_enter_wal`` retries it.
 - ``foreign_keys=ON``: deleting a run deletes its points, frames and events.
 Write transactions on SQLite start with ``BEGIN IMMEDIATE`` and are serialised in-process,
 so a read-then-write transaction never fails half-way on a lock upgrade.
 """
 
+import sqlite3
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -22,10 +27,10 @@ from typing import Any
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
+BUSY_TIMEOUT_S = 10.0
 SQLITE_PRAGMAS = (
-    "PRAGMA journal_mode=WAL",
     "PRAGMA synchronous=NORMAL",
-    "PRAGMA busy_timeout=10000",
+    f"PRAGMA busy_timeout={BUSY_TIMEOUT_S * 1000:.0f}",
     "PRAGMA foreign_keys=ON",
 )
 
@@ -43,12 +48,27 @@ def normalise_url(url: str) -> str:
     return url
 
 
+def _enter_wal(connection: sqlite3.Connection, timeout_s: float = BUSY_TIMEOUT_S) -> None:
+    """``PRAGMA journal_mode=WAL``, retried while another connection holds the write lock."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            connection.execute("PRAGMA journal_mode=WAL").fetchall()
+            return
+        except sqlite3.OperationalError as error:
+            if "locked" not in str(error) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.01)
+
+
 def _sqlite_engine(url: str, immediate: bool) -> Engine:
-    engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 10})
+    connect_args = {"check_same_thread": False, "timeout": BUSY_TIMEOUT_S}
+    engine = create_engine(url, connect_args=connect_args)
 
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_connection: Any, _record: Any) -> None:
         dbapi_connection.isolation_level = None  # let SQLAlchemy's BEGIN below take over
+        _enter_wal(dbapi_connection)
         cursor = dbapi_connection.cursor()
         for pragma in SQLITE_PRAGMAS:
             cursor.execute(pragma)

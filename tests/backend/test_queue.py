@@ -1,6 +1,7 @@
 """The queue's state machine against a model, and the claims and migrations under contention."""
 
 import shutil
+import sqlite3
 import subprocess
 import sys
 import tempfile
@@ -213,6 +214,27 @@ def test_two_servers_starting_at_once_migrate_once(database_url: str) -> None:
         versions = session.execute(text("SELECT version_num FROM alembic_version")).all()
     assert len(versions) == 1
     db.dispose()
+
+
+def test_a_new_file_turns_to_wal_after_another_writer_lets_go(tmp_path: Path) -> None:
+    # A new file is in rollback mode, and while another connection writes, SQLite refuses the
+    # switch to WAL at once, without waiting (CI met it with three servers on one new file).
+    path = tmp_path / "t.db"
+    writer = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+    writer.execute("CREATE TABLE t (a INTEGER)")
+    writer.execute("BEGIN IMMEDIATE")
+    writer.execute("INSERT INTO t VALUES (1)")
+    release = threading.Timer(0.3, lambda: writer.execute("COMMIT"))
+    release.start()
+    db = Database(f"sqlite:///{path}")
+    try:
+        with db.read() as session:
+            assert session.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+            assert session.execute(text("SELECT count(*) FROM t")).scalar() == 1
+    finally:
+        release.join()
+        db.dispose()
+        writer.close()
 
 
 def test_migrations_build_exactly_the_models(database_url: str) -> None:
