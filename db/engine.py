@@ -48,9 +48,10 @@ def normalise_url(url: str) -> str:
     return url
 
 
-def _enter_wal(connection: sqlite3.Connection, timeout_s: float = BUSY_TIMEOUT_S) -> None:
-    """``PRAGMA journal_mode=WAL``, retried while another connection holds the write lock."""
-    deadline = time.monotonic() + timeout_s
+def _enter_wal(connection: sqlite3.Connection) -> None:
+    """``PRAGMA journal_mode=WAL``, retried for up to ``BUSY_TIMEOUT_S`` while another
+    connection holds the write lock."""
+    deadline = time.monotonic() + BUSY_TIMEOUT_S
     while True:
         try:
             connection.execute("PRAGMA journal_mode=WAL").fetchall()

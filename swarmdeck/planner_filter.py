@@ -1,17 +1,17 @@
 """Where near the threat zones a learner's critic would take the classical planner's move.
 
 ``swarmdeck planner-filter --checkpoint DIR`` plays fresh episodes, one per environment, with
-the checkpoint's policy (its deterministic moves, or with ``noise`` the Gaussian exploration
-of training), while the classical planner that ``planner_imitation`` learns from chooses a
-move beside it for every UAV, as in training. On every UAV-step it asks what the training's
-Q-filter asks of a replayed transition (``planner_imitation.q_filter``): does the UAV's critic
-value the planner's move above its actor's? It bins the answers by how far the UAV is from
-the contact edge of the nearest threat zone it sees (the zone's radius plus its own; below 0
-it is inside), and reports for each bin the share of UAV-steps, the share the filter would
-keep, the squared gap between the two moves where it keeps and where it refuses, how that gap
-splits into speed (the actor's speed command less the planner's) and turn (the two turn
-commands' absolute difference), and the critic's value of the planner's move less the
-actor's.
+the checkpoint's policy (its deterministic moves, or with ``noise`` the Gaussian exploration of
+training), while the classical planner that ``planner_imitation`` learns from (with the run's
+``planner_imitation_assignment``) chooses a move beside it for every UAV, as in training. On
+every UAV-step it asks what the training's Q-filter asks of a replayed transition
+(``planner_imitation.q_filter``): does the UAV's critic value the planner's move above its
+actor's? It bins the answers by how far the UAV is from the contact edge of the nearest threat
+zone it sees (the zone's radius plus its own; below 0 it is inside), and reports for each bin
+the share of UAV-steps, the share the filter would keep, the squared gap between the two moves
+where it keeps and where it refuses, how that gap splits into speed (the actor's speed command
+less the planner's) and turn (the two turn commands' absolute difference), and the critic's
+value of the planner's move less the actor's.
 
 Any learner can be asked, with or without ``planner_imitation`` in its training: the verdict
 needs only its critic. A critic that prices an entry too cheaply would refuse the planner's
@@ -68,7 +68,7 @@ def planner_filter(
     env = make(
         saved["scenario"], n_envs=episodes, seed=seed, auto_reset=False, **saved["env_config"]
     )
-    teacher = planner_imitation.teacher(env.config)
+    teacher = planner_imitation.teacher(env.config, learner.config.planner_imitation_assignment)
     c = env.config
     learner.begin(episodes)
     running = torch.ones(episodes, dtype=torch.bool, device=env.device)

@@ -185,7 +185,11 @@ def train(spec: TrainSpec, reporter: Reporter, resume: bool = False) -> dict[str
     episodes, transitions, elapsed = 0, 0, 0.0
     learner.begin(env.n_envs)
     # planner_imitation: the classical planner chooses a move beside the policy each step.
-    teacher = planner_imitation.teacher(env.config) if c.planner_imitation > 0 else None
+    teacher = (
+        planner_imitation.teacher(env.config, c.planner_imitation_assignment)
+        if c.planner_imitation > 0
+        else None
+    )
     if resume and (spec.out / CHECKPOINT).exists():
         episodes, transitions, elapsed = load_checkpoint(
             spec.out / CHECKPOINT, learner, env, teacher

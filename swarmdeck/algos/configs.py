@@ -268,6 +268,15 @@ class MaddpgConfig:
         lo=0.0,
         hi=1e4,
     )
+    planner_imitation_assignment: str = spec(
+        "hungarian",
+        "Which target the planner of planner_imitation chases with each UAV, as the "
+        "classical planner's assignment field: 'hungarian' (its own exact matching of least "
+        "total distance, its default), 'greedy', or 'env' (the environment's assignment, "
+        "the target each UAV's observation names as its own and whose distance its progress "
+        "reward counts). Other values than 'hungarian' need planner_imitation > 0.",
+        choices=ASSIGNMENTS,
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
@@ -337,6 +346,12 @@ class MaddpgConfig:
                 "planner_imitation_zone_pure: leaves the critic out where "
                 "planner_imitation_zone_trust stands the filter aside, and that is 0 (nowhere); "
                 "set planner_imitation_zone_trust > 0 or leave planner_imitation_zone_pure at false"
+            )
+        if self.planner_imitation_assignment != "hungarian" and self.planner_imitation == 0:
+            raise ValueError(
+                "planner_imitation_assignment: says which target the planner of "
+                "planner_imitation chases, and planner_imitation is 0 (nothing is taught); set "
+                "its weight > 0 or leave planner_imitation_assignment at 'hungarian'"
             )
         if self.shield_imitation > 0 and self.n_step > 1:
             raise ValueError(

@@ -24,10 +24,11 @@ from swarmdeck.env.config import EnvConfig
 from swarmdeck.env.dynamics import obs_layout
 
 
-def teacher(env_config: EnvConfig) -> ClassicalPlanner:
+def teacher(env_config: EnvConfig, assignment: str = "hungarian") -> ClassicalPlanner:
     """The planner that demonstrates: its defaults, so the information it has is the UAVs'
-    observations (fuzzy targets, the threat zones in each UAV's sensing range)."""
-    return ClassicalPlanner(ClassicalConfig(), env_config)
+    observations (fuzzy targets, the threat zones in each UAV's sensing range), with the
+    target ``assignment`` of ``planner_imitation_assignment``."""
+    return ClassicalPlanner(ClassicalConfig(assignment=assignment), env_config)
 
 
 def planner_advantage(value: Callable[[Tensor], Tensor], taught: Tensor, actor_q: Tensor) -> Tensor:

@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from swarmdeck.algos import planner_imitation
-from swarmdeck.algos.classical import pure_pursuit
-from swarmdeck.algos.configs import MaddpgConfig
+from swarmdeck.algos.classical import ClassicalPlanner, pure_pursuit
+from swarmdeck.algos.configs import ClassicalConfig, MaddpgConfig
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.cli import main
 from swarmdeck.env import make
@@ -71,6 +71,36 @@ def test_the_planners_memory_survives_a_round_trip() -> None:
             assert all(same)
         else:  # a planner without that memory chooses otherwise somewhere
             assert not all(same)
+
+
+def test_the_teacher_chases_the_targets_its_assignment_names() -> None:
+    env = make("5a5o", n_envs=64, seed=3)
+    chosen = {
+        assignment: planner_imitation.teacher(env.config, assignment).act(env)
+        for assignment in ("hungarian", "env")
+    }
+    # 'env' keeps the environment's assignment, the one each UAV's observation names.
+    alone = ClassicalPlanner(ClassicalConfig(assignment="env"), env.config).act(env)
+    assert torch.equal(chosen["env"], alone)
+    # The planner's own matching differs from it in some environments, and so its moves.
+    assert not torch.equal(chosen["env"], chosen["hungarian"])
+    assert torch.equal(chosen["hungarian"], planner_imitation.teacher(env.config).act(env))
+
+
+@pytest.mark.parametrize("assignment", ["hungarian", "env"])
+def test_training_demonstrates_with_the_configured_assignment(
+    assignment: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    built: list[str] = []
+    make_teacher = planner_imitation.teacher
+
+    def recorded(env_config: Any, assignment: str = "hungarian") -> ClassicalPlanner:
+        built.append(assignment)
+        return make_teacher(env_config, assignment)
+
+    monkeypatch.setattr(planner_imitation, "teacher", recorded)
+    reported_kept(tmp_path / "run", "--set", f"planner_imitation_assignment={assignment}")
+    assert built == [assignment]
 
 
 def test_the_replay_stores_the_planners_move_beside_the_move_flown() -> None:
@@ -320,6 +350,8 @@ def test_a_run_reports_what_the_filter_kept(tmp_path: Path) -> None:
         ("planner_imitation_zone_pure=true", "planner_imitation_zone_pure"),  # needs the trust
         ("planner_imitation_zone_weight=5", "planner_imitation_zone_weight"),  # the trust too
         ("planner_imitation_zone_weight=-1", "planner_imitation_zone_weight"),
+        ("planner_imitation_assignment=env", "planner_imitation_assignment"),  # needs a weight
+        ("planner_imitation_assignment=nearest", "planner_imitation_assignment"),
     ],
 )
 def test_bad_values_are_refused_naming_the_field(
