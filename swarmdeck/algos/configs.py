@@ -274,7 +274,7 @@ class MaddpgConfig:
         "classical planner's assignment field: 'hungarian' (its own exact matching of least "
         "total distance, its default), 'greedy', or 'env' (the environment's assignment, "
         "the target each UAV's observation names as its own and whose distance its progress "
-        "reward counts). Other values than 'hungarian' need planner_imitation > 0.",
+        "reward counts). Values other than 'hungarian' need planner_imitation > 0.",
         choices=ASSIGNMENTS,
     )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
