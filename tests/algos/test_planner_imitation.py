@@ -13,7 +13,7 @@ import torch
 
 from swarmdeck.algos import planner_imitation
 from swarmdeck.algos.classical import ClassicalPlanner, pure_pursuit
-from swarmdeck.algos.configs import ClassicalConfig, MaddpgConfig
+from swarmdeck.algos.configs import MaddpgConfig
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.cli import main
 from swarmdeck.env import make
@@ -74,17 +74,24 @@ def test_the_planners_memory_survives_a_round_trip() -> None:
 
 
 def test_the_teacher_chases_the_targets_its_assignment_names() -> None:
-    env = make("5a5o", n_envs=64, seed=3)
-    chosen = {
-        assignment: planner_imitation.teacher(env.config, assignment).act(env)
-        for assignment in ("hungarian", "env")
-    }
-    # 'env' keeps the environment's assignment, the one each UAV's observation names.
-    alone = ClassicalPlanner(ClassicalConfig(assignment="env"), env.config).act(env)
-    assert torch.equal(chosen["env"], alone)
-    # The planner's own matching differs from it in some environments, and so its moves.
-    assert not torch.equal(chosen["env"], chosen["hungarian"])
-    assert torch.equal(chosen["hungarian"], planner_imitation.teacher(env.config).act(env))
+    env = make("5a5o", n_envs=64, seed=3, max_steps=40)
+    teachers = {name: planner_imitation.teacher(env.config, name) for name in ("hungarian", "env")}
+    own_differs = moves_differ = False
+    for _ in range(60):  # across captures, re-assignments and episode ends
+        chosen = {name: teacher.act(env) for name, teacher in teachers.items()}
+        # 'env' steers each UAV toward the environment's target, the one its observation names.
+        kept, own = teachers["env"].assignment, teachers["hungarian"].assignment
+        assert kept is not None
+        assert own is not None
+        assert torch.equal(kept, env.assignment)
+        own_differs |= not torch.equal(own, env.assignment)
+        moves_differ |= not torch.equal(chosen["env"], chosen["hungarian"])
+        env.step(chosen["env"])
+    # The planner's own matching is another in some environments, and so are its moves.
+    assert own_differs
+    assert moves_differ
+    assert teachers["hungarian"].config.assignment == "hungarian"
+    assert planner_imitation.teacher(env.config).config.assignment == "hungarian"
 
 
 @pytest.mark.parametrize("assignment", ["hungarian", "env"])
