@@ -31,3 +31,13 @@ def test_an_option_is_refused_not_taken_for_the_folder(
     assert not any(tmp_path.iterdir())
     assert main([str(tmp_path / "out")]) == 0
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(PAGES)
+
+
+@pytest.mark.parametrize(
+    "page", sorted([*DOCS.glob("*.md"), DOCS.parent / "README.md"]), ids=lambda p: p.name
+)
+def test_no_section_is_written_twice(page: Path) -> None:
+    # A merge or a recovered session once appended five sessions' log again below the first.
+    headings = [line for line in page.read_text().splitlines() if line.startswith("## ")]
+    repeated = sorted({h for h in headings if headings.count(h) > 1})
+    assert not repeated, f"{page.name} repeats {repeated}"
