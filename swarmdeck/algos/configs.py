@@ -277,6 +277,17 @@ class MaddpgConfig:
         "reward counts). Values other than 'hungarian' need planner_imitation > 0.",
         choices=ASSIGNMENTS,
     )
+    planner_imitation_steps: int = spec(
+        0,
+        "Gradient steps of the actors on planner_imitation's lesson alone after each update, "
+        "each on a fresh batch from the replay (its stored planner moves, every pair, no "
+        "critic, no filter): the replay holds the states the policy visited, labelled by the "
+        "planner, so these steps fit the actors to that aggregate as DAgger does (Ross et al. "
+        "2011). Each costs about an actor step, not a critic's. 0: the lesson is learned only "
+        "within the actor's step. Needs planner_imitation > 0.",
+        lo=0,
+        hi=100,
+    )
     checkpoint_every: int = spec(2_000, "Episodes between checkpoints.", lo=1, hi=10_000_000)
     device: str = spec(
         "cpu", "Torch device for the envs and the networks.", choices=("cpu", "cuda")
@@ -352,6 +363,12 @@ class MaddpgConfig:
                 "planner_imitation_assignment: says which target the planner of "
                 "planner_imitation chases, and planner_imitation is 0 (nothing is taught); set "
                 "its weight > 0 or leave planner_imitation_assignment at 'hungarian'"
+            )
+        if self.planner_imitation_steps > 0 and self.planner_imitation == 0:
+            raise ValueError(
+                "planner_imitation_steps: fits the actors to planner_imitation's lesson, and "
+                "planner_imitation is 0 (nothing is taught); set its weight > 0 or leave "
+                "planner_imitation_steps at 0"
             )
         if self.shield_imitation > 0 and self.n_step > 1:
             raise ValueError(

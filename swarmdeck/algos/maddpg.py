@@ -329,6 +329,8 @@ class MADDPG:
             soft_update(self.target_critic, self.critic, c.tau)
             if self.zone_q is not None:
                 soft_update(self.target_zone_q, self.zone_q, c.tau)
+        for _ in range(c.planner_imitation_steps):
+            self._lesson_step()
         return {
             "critic_loss": squared.detach().mean(-1).sum().item() / K,  # per critic
             "actor_loss": self.last_actor_loss,
@@ -411,6 +413,24 @@ class MADDPG:
         clip_grad_per_agent(self.actor, c.grad_clip)
         self.actor_opt.step()
         return per_agent.mean().item()
+
+    def _lesson_step(self) -> None:
+        """One gradient step of every actor on ``planner_imitation``'s lesson alone, on a
+        fresh uniform batch from the replay (``planner_imitation_steps``)."""
+        c = self.config
+        batch = self.buffer.sample(c.batch_size, self.generator)
+        if self.augment is not None:
+            batch = self.augment(batch, self.generator)
+        with self.lowered():
+            fresh = torch.tanh(self.actor_logits(self.actor, batch, nxt=False))  # (N, b, 2)
+        per_agent = c.planner_imitation * planner_imitation.planner_gap(
+            fresh, batch["teacher_action"], None
+        )
+        loss = per_agent.mean() if c.shared_actor else per_agent.sum()
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()  # type: ignore[no-untyped-call]  # (torch leaves it untyped)
+        clip_grad_per_agent(self.actor, c.grad_clip)
+        self.actor_opt.step()
 
     def own_action_value(
         self,

@@ -11,11 +11,12 @@ from typing import Any
 import pytest
 import torch
 
-from swarmdeck.algos import planner_imitation
+from swarmdeck.algos import CONFIGS, LEARNERS, planner_imitation
 from swarmdeck.algos.classical import ClassicalPlanner, pure_pursuit
 from swarmdeck.algos.configs import MaddpgConfig
 from swarmdeck.algos.maddpg import MADDPG
 from swarmdeck.cli import main
+from swarmdeck.config import with_overrides
 from swarmdeck.env import make
 from swarmdeck.env.core import UAVSwarmEnv
 
@@ -162,6 +163,38 @@ def test_the_loss_pulls_the_actors_toward_the_planner(weight: float) -> None:
         assert after < 0.4 * before  # (measured: 1.59 -> 0.38)
     else:  # (next to nothing) the critic alone does not lead the actors to the planner
         assert after > 0.8 * before  # (measured: 1.59 -> 3.07)
+
+
+def taught_learner(algo: str, steps: int) -> MADDPG:
+    """A small ``algo`` learner on 3a2o, taught with ``planner_imitation_steps=steps``, its
+    replay holding 40 steps of 16 environments."""
+    sizes = {"n_envs": 16, "batch_size": 64, "hidden": 32, "buffer_size": 4096, "actor_lr": 1e-2}
+    fields = {"planner_imitation": 1.0, "planner_imitation_steps": steps}
+    config = with_overrides(CONFIGS[algo](), {**sizes, **fields})
+    env = make("3a2o", n_envs=16, seed=4)
+    learner = LEARNERS[algo](config, env.config, seed=0)
+    fill(learner, env, 40)
+    return learner
+
+
+@pytest.mark.parametrize("algo", ["maddpg", "cmd-maddpg"])
+def test_lesson_steps_fit_the_actors_and_leave_the_critics(algo: str) -> None:
+    learner = taught_learner(algo, steps=4)
+    critic = copy.deepcopy(learner.critic.state_dict())
+    before = gap_to_planner(learner)
+    for _ in range(20):
+        learner._lesson_step()
+    assert gap_to_planner(learner) < 0.5 * before  # (measured: 1.59 -> 0.78, 1.62 -> 0.63)
+    for name, weight in learner.critic.state_dict().items():
+        assert torch.equal(weight, critic[name]), name
+    # update() takes them: after the same updates, the actors stand nearer the planner.
+    gaps = {}
+    for steps in (0, 4):
+        learner = taught_learner(algo, steps)
+        for _ in range(10):
+            learner.update()
+        gaps[steps] = gap_to_planner(learner)
+    assert gaps[4] < 0.7 * gaps[0]  # (measured: 0.38 against 2.01, 0.30 against 2.82)
 
 
 def tied(config: MaddpgConfig, steps: int) -> tuple[MADDPG, UAVSwarmEnv]:
@@ -359,6 +392,8 @@ def test_a_run_reports_what_the_filter_kept(tmp_path: Path) -> None:
         ("planner_imitation_zone_weight=-1", "planner_imitation_zone_weight"),
         ("planner_imitation_assignment=env", "planner_imitation_assignment"),  # needs a weight
         ("planner_imitation_assignment=nearest", "planner_imitation_assignment"),
+        ("planner_imitation_steps=2", "planner_imitation_steps"),  # needs a weight
+        ("planner_imitation_steps=-1", "planner_imitation_steps"),
     ],
 )
 def test_bad_values_are_refused_naming_the_field(

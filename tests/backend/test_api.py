@@ -125,6 +125,7 @@ BAD_CONFIGS = [
     ({"planner_imitation_zone_pure": True}, "planner_imitation_zone_pure"),  # needs the trust
     ({"planner_imitation_zone_weight": 5.0}, "planner_imitation_zone_weight"),  # the trust too
     ({"planner_imitation_assignment": "env"}, "planner_imitation_assignment"),  # a weight
+    ({"planner_imitation_steps": 3}, "planner_imitation_steps"),  # needs a weight
     ({"shared_critic": True, "twin_critics": True}, "shared_critic"),  # a rule across fields
     ({"episodes": 9_000_000, "max_steps": 500}, "episodes"),  # over the cost quota
 ]
