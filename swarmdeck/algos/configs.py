@@ -283,8 +283,9 @@ class MaddpgConfig:
         "each on a fresh batch from the replay (its stored planner moves, every pair, no "
         "critic, no filter): the replay holds the states the policy visited, labelled by the "
         "planner, so these steps fit the actors to that aggregate as DAgger does (Ross et al. "
-        "2011). Each costs about an actor step, not a critic's. 0: the lesson is learned only "
-        "within the actor's step. Needs planner_imitation > 0.",
+        "2011). Each costs the actors' forward and backward pass and an optimiser step, about "
+        "0.4 of an update on 3a2o. 0: the lesson is learned only within the actor's step. "
+        "Needs planner_imitation > 0.",
         lo=0,
         hi=100,
     )
