@@ -416,7 +416,8 @@ class MADDPG:
 
     def _lesson_step(self) -> None:
         """One gradient step of every actor on ``planner_imitation``'s lesson alone, on a
-        fresh uniform batch from the replay (``planner_imitation_steps``)."""
+        fresh batch from the replay, drawn by ``sample`` (uniform, with zone_replay_share's
+        flagged share, never by priority; ``planner_imitation_steps``)."""
         c = self.config
         batch = self.buffer.sample(c.batch_size, self.generator)
         if self.augment is not None:
