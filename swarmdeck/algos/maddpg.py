@@ -406,13 +406,18 @@ class MADDPG:
             per_agent = per_agent + weight * shield_imitation.shield_excess(
                 self.env_config, c.shield_imitation_of, fresh, batch
             )
-        # Separate actors: each its own loss. One shared actor: the agents' mean gradient.
+        self._descend_actors(per_agent)
+        return per_agent.mean().item()
+
+    def _descend_actors(self, per_agent: Tensor) -> None:
+        """One clipped Adam step of the actors on their losses ``per_agent`` (N,): separate
+        actors each on its own loss, one shared actor on the agents' mean gradient."""
+        c = self.config
         actor_loss = per_agent.mean() if c.shared_actor else per_agent.sum()
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()  # type: ignore[no-untyped-call]  # (torch leaves it untyped)
         clip_grad_per_agent(self.actor, c.grad_clip)
         self.actor_opt.step()
-        return per_agent.mean().item()
 
     def _lesson_step(self) -> None:
         """One gradient step of every actor on ``planner_imitation``'s lesson alone, on a
@@ -424,14 +429,8 @@ class MADDPG:
             batch = self.augment(batch, self.generator)
         with self.lowered():
             fresh = torch.tanh(self.actor_logits(self.actor, batch, nxt=False))  # (N, b, 2)
-        per_agent = c.planner_imitation * planner_imitation.planner_gap(
-            fresh, batch["teacher_action"], None
-        )
-        loss = per_agent.mean() if c.shared_actor else per_agent.sum()
-        self.actor_opt.zero_grad(set_to_none=True)
-        loss.backward()  # type: ignore[no-untyped-call]  # (torch leaves it untyped)
-        clip_grad_per_agent(self.actor, c.grad_clip)
-        self.actor_opt.step()
+        gap = planner_imitation.planner_gap(fresh, batch["teacher_action"], None)
+        self._descend_actors(c.planner_imitation * gap)
 
     def own_action_value(
         self,

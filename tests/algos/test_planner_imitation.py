@@ -20,11 +20,12 @@ from swarmdeck.config import with_overrides
 from swarmdeck.env import make
 from swarmdeck.env.core import UAVSwarmEnv
 
+#: The small learners' sizes.
+SMALL = {"n_envs": 16, "batch_size": 64, "hidden": 32, "buffer_size": 4096, "actor_lr": 1e-2}
+
 
 def small(**fields: Any) -> MaddpgConfig:
-    return MaddpgConfig(
-        n_envs=16, batch_size=64, hidden=32, buffer_size=4096, actor_lr=1e-2, **fields
-    )
+    return MaddpgConfig(**{**SMALL, **fields})
 
 
 def fill(learner: MADDPG, env: UAVSwarmEnv, steps: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
@@ -168,9 +169,8 @@ def test_the_loss_pulls_the_actors_toward_the_planner(weight: float) -> None:
 def taught_learner(algo: str, steps: int) -> MADDPG:
     """A small ``algo`` learner on 3a2o, taught with ``planner_imitation_steps=steps``, its
     replay holding 40 steps of 16 environments."""
-    sizes = {"n_envs": 16, "batch_size": 64, "hidden": 32, "buffer_size": 4096, "actor_lr": 1e-2}
     fields = {"planner_imitation": 1.0, "planner_imitation_steps": steps}
-    config = with_overrides(CONFIGS[algo](), {**sizes, **fields})
+    config = with_overrides(CONFIGS[algo](), {**SMALL, **fields})
     env = make("3a2o", n_envs=16, seed=4)
     learner = LEARNERS[algo](config, env.config, seed=0)
     fill(learner, env, 40)
