@@ -34,6 +34,11 @@ METRICS: dict[str, str] = {
     "boundary_hits": "UAV-steps spent held at the arena's boundary.",
     "captures": "Targets captured (touched by any UAV) in the episode.",
     "capture_rate": "captures / n_targets.",
+    "missed_by_zone": "Targets left uncaptured at the episode's end whose centre lies nearer a "
+    "threat zone's centre than threat radius + target radius + UAV radius, so that a UAV "
+    "touching one from the zone's side would be inside the zone. Beside capture_rate it "
+    "tells a miss next to a zone, which an avoiding UAV may have to make, from one in the "
+    "open.",
     "capture_time": "Mean step at which the targets were captured; a target never captured "
     "counts as max_steps (censored).",
     "path_length": "Mean over UAVs of the distance each flew in the episode.",
@@ -66,6 +71,7 @@ def episode_metrics(state: dict[str, Tensor], config: EnvConfig) -> dict[str, Te
     captured = capture_step >= 0
     captures = captured.sum(0).to(torch.float32)
     censored = torch.where(captured, capture_step, torch.full_like(capture_step, c.max_steps))
+    missed_by_zone = (~captured & beside_a_zone(state, c)).sum(0).to(torch.float32)
     own_capture = capture_step.gather(0, state["initial_target"]).to(torch.float32)
     ratio = torch.where(
         own_capture > 0, state["expected_time"] / own_capture.clamp(min=1.0), 0.0
@@ -82,8 +88,20 @@ def episode_metrics(state: dict[str, Tensor], config: EnvConfig) -> dict[str, Te
         "boundary_hits": state["ep_boundary_hits"].clone(),
         "captures": captures,
         "capture_rate": captures / c.n_targets,
+        "missed_by_zone": missed_by_zone,
         "capture_time": censored.to(torch.float32).mean(0),
         "path_length": state["ep_path_length"].mean(0),
         "efficiency": ratio.mean(0),
         "episode_length": state["t"].to(torch.float32),  # int -> float: a copy
     }
+
+
+def beside_a_zone(state: dict[str, Tensor], config: EnvConfig) -> Tensor:
+    """(M, B) whether each target's centre lies nearer a zone's centre than threat radius +
+    target radius + UAV radius (``missed_by_zone``); all False without zones."""
+    targets, zones = state["target_pos"], state["threat_pos"]  # (2, M, B), (2, K, B)
+    if zones.shape[1] == 0:
+        return torch.zeros(targets.shape[1:], dtype=torch.bool, device=targets.device)
+    nearest = (targets[:, :, None] - zones[:, None]).square().sum(0).amin(1)  # (M, B) squared
+    reach = config.threat_radius + config.target_radius + config.uav_radius
+    return nearest < reach**2

@@ -44,6 +44,32 @@ def test_uncaptured_target_is_censored_and_zero_efficiency() -> None:
     assert out.episode["path_length"][0].item() == 0.0
 
 
+def test_missed_by_zone_counts_the_uncaptured_targets_next_to_a_zone() -> None:
+    # Zone at the origin; reach = 0.09 + 0.07 + 0.05 = 0.21 from its centre.
+    # Target 0 (0.20 from it) is missed beside the zone, target 1 (0.22) in the open, and
+    # target 2 (0.15) is captured at once by UAV 2 beside it, so it is no miss.
+    env = hand_env(
+        [[-0.8, -0.8], [-0.8, 0.8], [0.0, -0.25]],
+        [[0.2, 0.0], [0.0, 0.22], [0.0, -0.15]],
+        threat_pos=[[0.0, 0.0]],
+        max_steps=3,
+    )
+    for _ in range(3):
+        out = env.step(act(HOVER, HOVER, HOVER))
+    assert out.episode is not None
+    assert out.episode["captures"][0].item() == 1.0
+    assert out.episode["missed_by_zone"][0].item() == 1.0
+
+
+def test_missed_by_zone_is_zero_without_zones() -> None:
+    env = hand_env([[-0.8, -0.8]], [[0.2, 0.0]], max_steps=2)
+    for _ in range(2):
+        out = env.step(act(HOVER))
+    assert out.episode is not None
+    assert out.episode["captures"][0].item() == 0.0
+    assert out.episode["missed_by_zone"][0].item() == 0.0
+
+
 def test_collision_metrics_add_up_over_an_episode() -> None:
     env = hand_env(
         [[0.0, 0.0], [0.08, 0.0]],

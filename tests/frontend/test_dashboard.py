@@ -30,6 +30,7 @@ TABLE_METRICS = (
     "uav_conflicts",
     "early_warnings",
     "capture_rate",
+    "missed_by_zone",
     "capture_time",
     "path_length",
     "efficiency",
