@@ -103,6 +103,19 @@ def metrics_page() -> str:
         "value has no interval. A report calls one method clearly above another only where",
         "these intervals do not overlap. Reports written before 2026-12-20 (the twenty-first",
         "session) used the normal quantile 1.96 and were written again with t.",
+        "",
+        "A report also compares methods paired by seed: CMD-MADDPG against each other learner,",
+        "and each learner against the classical planner with incomplete information. Over the",
+        "seeds both methods have, it takes each seed's difference of the two per-seed means and",
+        "gives their mean with the same 95 % interval. Every method of one seed is evaluated",
+        "from the same evaluation seed (the run's seed plus a fixed offset: the same initial",
+        "conditions in each evaluation environment's first episode), so the pairing takes out",
+        "what a seed's draws do to every method alike, which the intervals side by side",
+        "cannot; a paired difference is clear where its interval excludes zero. The verdict",
+        "says, per pair, on which figures the first method is",
+        "clearly better and on which clearly worse (less is better for TEC and the UAV-UAV",
+        "conflicts, more for the rest). A pair with fewer than two seeds in common is not",
+        "compared.",
     ]
     return "\n".join(lines) + "\n"
 

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmdeck.env.config import SCENARIOS
-from swarmdeck.evaluate import HEADLINE, format_interval
+from swarmdeck.evaluate import HEADLINE, format_interval, interval
 from swarmdeck.figures import TRAJECTORY_SEED
 from swarmdeck.records import FRESH_SEED, METHODS, PAPER_SEEDS, TABLE1_EPISODES, Reevaluation
 
@@ -71,6 +71,63 @@ def _verdicts(rows: dict[str, Any]) -> str:
     )
 
 
+#: The planner the learners are paired with: it sees what they see.
+PAIRED_PLANNER = "classical (incomplete information)"
+#: The figures where less is better (the paired verdicts say "fewer" or "lower").
+LOWER_IS_BETTER = frozenset({"tec", "uav_conflicts"})
+
+
+def _pairs(rows: dict[str, Any]) -> list[tuple[str, str]]:
+    """The pairs a report compares seed by seed: CMD-MADDPG against each other learner, and
+    each learner against the planner with the same incomplete information."""
+    learned = [m for m in METHODS if m in rows]
+    pairs = [("cmd-maddpg", m) for m in learned if m != "cmd-maddpg" and "cmd-maddpg" in rows]
+    return pairs + [(m, PAIRED_PLANNER) for m in learned if PAIRED_PLANNER in rows]
+
+
+def paired(rows: dict[str, Any]) -> list[str]:
+    """The report's comparisons paired by seed: for each pair of methods, the mean over the
+    seeds both have of a's per-seed mean minus b's, ± the 95 % interval of those differences.
+    One seed evaluates every method from the same evaluation seed, so the pairing takes out
+    what a seed's draws do to every method alike, which intervals compared side by side
+    cannot; a difference is called clear where its interval excludes zero."""
+    lines = [
+        "Paired by seed (each cell: the mean over the seeds both methods have of the first's "
+        "per-seed mean minus the second's, ± the 95 % interval of those differences; one seed "
+        "evaluates both from the same evaluation seed):\n",
+        "| first − second | seeds | " + " | ".join(HEADS[m] for m in HEADLINE) + " |",
+        "|---|---|" + "---|" * len(HEADLINE),
+    ]
+    verdicts: list[str] = []
+    for a, b in _pairs(rows):
+        seeds = sorted(set(rows[a]["by_seed"]) & set(rows[b]["by_seed"]))
+        if len(seeds) < 2:
+            continue
+        cells: list[str] = []
+        better: list[str] = []
+        worse: list[str] = []
+        for metric in HEADLINE:
+            diff = interval(
+                [rows[a]["by_seed"][s][metric] - rows[b]["by_seed"][s][metric] for s in seeds]
+            )
+            cells.append(f"{diff['mean']:+.3f} ± {diff['ci95']:.3f}")
+            if abs(diff["mean"]) > diff["ci95"]:
+                lower = diff["mean"] < 0
+                (better if lower == (metric in LOWER_IS_BETTER) else worse).append(HEADS[metric])
+        lines.append(f"| {a} − {b} | {len(seeds)} | " + " | ".join(cells) + " |")
+        verdicts.append(
+            f"{a} against {b}: clearly better on {', '.join(better) or 'nothing'}, "
+            f"clearly worse on {', '.join(worse) or 'nothing'}"
+        )
+    if not verdicts:
+        return ["No pair of methods shares two seeds: nothing is compared seed by seed.\n"]
+    return [
+        *lines,
+        "",
+        "Paired, clear where the interval excludes zero: " + "; ".join(verdicts) + ".\n",
+    ]
+
+
 def write_report(
     results: dict[str, Any],
     collected: dict[str, dict[str, list[dict[str, Any]]]],
@@ -127,7 +184,7 @@ def write_report(
     lines += coverage(collected, probe=bool(args.set))
     for scenario, rows in results.items():
         lines += [f"## {scenario}\n", *_table(rows, labels, [*COLUMNS, "train_wall_s"])]
-        lines.append(_verdicts(rows))
+        lines += [_verdicts(rows), *paired(rows)]
         if also and also.get(scenario):
             key = args.also.key
             lines += [
@@ -138,6 +195,7 @@ def write_report(
                 f"evaluation was made. Made by `{args.command}`.\n",
                 *_table(also[scenario], labels, list(COLUMNS)),
                 _verdicts(also[scenario]),
+                *paired(also[scenario]),
             ]
         for image in images.get(scenario, []):
             lines.append(f"![{image.stem}](img/{image.name})\n")

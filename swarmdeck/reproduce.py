@@ -27,7 +27,7 @@ from swarmdeck.algos import learner_config
 from swarmdeck.algos.configs import CmdMaddpgConfig
 from swarmdeck.config import field_types, parse_assignment
 from swarmdeck.env.config import SCENARIOS, EnvConfig, evaluation_fields, scenario_config
-from swarmdeck.evaluate import evaluate, interval
+from swarmdeck.evaluate import HEADLINE, evaluate, interval
 from swarmdeck.figures import (
     plot_scenario,
     plot_trajectories,
@@ -163,6 +163,7 @@ def tabulate(
         rows[method] = {m: _mean_over_seeds([report for _, report in pairs], m) for m in COLUMNS}
         rows[method]["train_wall_s"] = interval([r["train"]["wall_s"] for r in recs])
         rows[method]["machines"] = _machines(recs, key)
+        rows[method]["by_seed"] = _by_seed([(r["spec"]["seed"], report) for r, report in pairs])
     seeds = sorted({r["spec"]["seed"] for pairs in evaluated.values() for r, _ in pairs})
     if not seeds:  # no run has that evaluation
         return rows
@@ -178,7 +179,13 @@ def tabulate(
         rows[name] = {m: _mean_over_seeds(reports, m) for m in COLUMNS}
         rows[name]["train_wall_s"] = {"mean": 0.0, "ci95": 0.0, "n": len(seeds)}
         rows[name]["machines"] = _machines(found, key)
+        rows[name]["by_seed"] = _by_seed(list(zip(seeds, reports, strict=True)))
     return rows
+
+
+def _by_seed(reports: list[tuple[int, dict[str, Any]]]) -> dict[int, dict[str, float]]:
+    """Each seed's evaluation means, for the report's comparisons paired by seed."""
+    return {seed: {m: float(report[m]["mean"]) for m in HEADLINE} for seed, report in reports}
 
 
 def _machines(found: list[dict[str, Any]], key: str = "") -> dict[str, int]:

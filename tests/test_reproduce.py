@@ -15,10 +15,10 @@ import pytest
 import torch
 
 from swarmdeck import reproduce
-from swarmdeck.evaluate import evaluate
+from swarmdeck.evaluate import evaluate, interval
 from swarmdeck.figures import image_tag
 from swarmdeck.records import Unit, block_means, grid, machine
-from swarmdeck.report import coverage
+from swarmdeck.report import PAIRED_PLANNER, _verdicts, coverage, paired
 from swarmdeck.reproduce import main
 from swarmdeck.scheduler import next_fitting, run_units, unit_bytes
 from tests.grid import grid_args
@@ -78,6 +78,9 @@ def test_tiny_reproduction_writes_the_report_and_its_records(tmp_path: Path) -> 
     assert "runs missing): 3a2o maddpg (3), 3a2o cmd-maddpg (3). " in text
     assert "`--resume` and `--seeds 0 1 2 3 4` trains only what is missing" in text
     assert "than maddpg" in text
+    assert "| cmd-maddpg − maddpg | 2 |" in text  # compared seed by seed too
+    assert "| maddpg − classical (incomplete information) | 2 |" in text
+    assert "cmd-maddpg against maddpg: clearly better on " in text
     for image in ("3a2o-tec.png", "3a2o-reward.png", "3a2o-trajectories-cmd-maddpg.png"):
         assert (tmp_path / "docs" / "img" / image).stat().st_size > 1000
 
@@ -395,6 +398,56 @@ def test_coverage_prices_the_missing_runs_by_the_recorded_ones() -> None:
     text = "\n".join(coverage(done))
     assert "Every cell of the grid is recorded." in text
     assert "core-hours" not in text
+
+
+def _row(by_seed: dict[int, dict[str, float]]) -> dict[str, Any]:
+    """A report row of these per-seed figures, its cells the means and intervals over seeds."""
+    metrics = next(iter(by_seed.values()))
+    row: dict[str, Any] = {
+        m: interval([figures[m] for figures in by_seed.values()]) for m in metrics
+    }
+    return {**row, "by_seed": by_seed}
+
+
+def _figures(capture: float, tec: float, conflicts: float) -> dict[str, float]:
+    return {
+        "capture_rate": capture,
+        "tec": tec,
+        "uav_conflicts": conflicts,
+        "efficiency": capture,
+        "reward": 10 * capture,
+    }
+
+
+def test_the_report_pairs_methods_by_seed() -> None:
+    # CMD-MADDPG captures 0.02 more than MADDPG on every seed, and has fewer conflicts; the
+    # seeds differ far more among themselves, so the intervals side by side overlap.
+    hard = {0: 0.5, 1: 0.7, 2: 0.9}
+    rows = {
+        "maddpg": _row({s: _figures(c, 0.1, 1.0) for s, c in hard.items()}),
+        "cmd-maddpg": _row(
+            {s: _figures(c + 0.02, 0.1 + (0.05 if s else -0.05), 0.5) for s, c in hard.items()}
+        ),
+        # The planner has two of the seeds: the learners are paired with it on those two.
+        PAIRED_PLANNER: _row({s: _figures(1.0, 0.0, 0.0) for s in (0, 1)}),
+    }
+    text = "\n".join(paired(rows))
+    assert "does **not** capture clearly more than maddpg" in _verdicts(rows)
+    assert "| cmd-maddpg − maddpg | 3 | +0.020 ± 0.000 |" in text
+    assert f"| maddpg − {PAIRED_PLANNER} | 2 | -0.400 ± " in text
+    # TEC differs both ways over the seeds: no verdict on it.
+    assert (
+        "cmd-maddpg against maddpg: clearly better on capture rate, UAV-UAV conflicts, "
+        "efficiency, reward, clearly worse on nothing;" in text
+    )
+    assert f"maddpg against {PAIRED_PLANNER}: clearly better on nothing, clearly worse on " in text
+
+    # One seed in common is no pairing.
+    rows[PAIRED_PLANNER] = _row({0: _figures(1.0, 0.0, 0.0)})
+    rows["maddpg"] = _row({5: _figures(0.5, 0.1, 1.0), 6: _figures(0.6, 0.1, 1.0)})
+    assert paired(rows) == [
+        "No pair of methods shares two seeds: nothing is compared seed by seed.\n"
+    ]
 
 
 def test_block_means() -> None:
