@@ -112,10 +112,9 @@ def metrics_page() -> str:
         "conditions in each evaluation environment's first episode), so the pairing takes out",
         "what a seed's draws do to every method alike, which the intervals side by side",
         "cannot; a paired difference is clear where its interval excludes zero. The verdict",
-        "says, per pair, on which figures the first method is",
-        "clearly better and on which clearly worse (less is better for TEC and the UAV-UAV",
-        "conflicts, more for the rest). A pair with fewer than two seeds in common is not",
-        "compared.",
+        "says, per pair, on which figures the first method is clearly better and on which",
+        "clearly worse (less is better for TEC and the UAV-UAV conflicts, more for the rest).",
+        "A pair with fewer than two seeds in common is not compared.",
     ]
     return "\n".join(lines) + "\n"
 

@@ -73,7 +73,7 @@ def _verdicts(rows: dict[str, Any]) -> str:
 
 #: The planner the learners are paired with: it sees what they see.
 PAIRED_PLANNER = "classical (incomplete information)"
-#: The figures where less is better (the paired verdicts say "fewer" or "lower").
+#: The figures where less is better: a paired difference below zero is better on these.
 LOWER_IS_BETTER = frozenset({"tec", "uav_conflicts"})
 
 
