@@ -23,7 +23,7 @@ import sys
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from swarmdeck.algos import learner_config
 from swarmdeck.algos.configs import ClassicalConfig, MaddpgConfig
@@ -43,10 +43,27 @@ CURVE_BLOCK = 100
 RECORD_VERSION = 2
 #: The paper's grid: every scenario and method over these seeds (the default of --seeds).
 PAPER_SEEDS = (0, 1, 2, 3, 4)
-#: The classical planner's rows: name -> whether it plans with full information.
-PLANNERS: dict[str, bool] = {
-    "classical (full information)": True,
-    "classical (incomplete information)": False,
+
+
+class Planner(NamedTuple):
+    """One of the classical planner's rows: the folder of its records, and its fields."""
+
+    folder: str
+    fields: dict[str, Any]
+
+
+#: The classical planner's rows. With incomplete information it sees what the learners see;
+#: with the environment's assignment as well, it chases the target each UAV observes as its
+#: own (and whose distance the reward counts), as the learners taught with
+#: ``planner_imitation_assignment=env`` are shown, where its default re-plans the matching.
+PLANNERS: dict[str, Planner] = {
+    "classical (full information)": Planner("classical-full", {"full_information": True}),
+    "classical (incomplete information)": Planner(
+        "classical-incomplete", {"full_information": False}
+    ),
+    "classical (environment's assignment)": Planner(
+        "classical-env-assignment", {"full_information": False, "assignment": "env"}
+    ),
 }
 #: The paper's budget (Table 1): training episodes per run; and our evaluation episodes.
 TABLE1_EPISODES = 20_000
@@ -152,7 +169,7 @@ class PlannerUnit:
     overrides: dict[str, Any] = field(default_factory=dict)  # environment fields only
 
     def configs(self) -> dict[str, Any]:
-        planner = ClassicalConfig(full_information=PLANNERS[self.name])
+        planner = ClassicalConfig(**PLANNERS[self.name].fields)
         env = scenario_config(self.scenario, **self.overrides)
         return {"planner": asdict(planner), "env": asdict(env)}
 
@@ -167,8 +184,7 @@ class PlannerUnit:
         )
 
     def record_path(self, records: Path) -> Path:
-        folder = "classical-full" if PLANNERS[self.name] else "classical-incomplete"
-        return records / self.scenario / folder / f"seed{self.seed}.json"
+        return records / self.scenario / PLANNERS[self.name].folder / f"seed{self.seed}.json"
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,14 @@ from typing import Any
 from swarmdeck.env.config import SCENARIOS
 from swarmdeck.evaluate import HEADLINE, format_interval, interval
 from swarmdeck.figures import TRAJECTORY_SEED
-from swarmdeck.records import FRESH_SEED, METHODS, PAPER_SEEDS, TABLE1_EPISODES, Reevaluation
+from swarmdeck.records import (
+    FRESH_SEED,
+    METHODS,
+    PAPER_SEEDS,
+    PLANNERS,
+    TABLE1_EPISODES,
+    Reevaluation,
+)
 
 #: A table's figures: each row's means ± intervals over seeds.
 COLUMNS = (*HEADLINE, "decision_ms")
@@ -71,18 +78,19 @@ def _verdicts(rows: dict[str, Any]) -> str:
     )
 
 
-#: The planner the learners are paired with: it sees what they see.
-PAIRED_PLANNER = "classical (incomplete information)"
+#: The planners the learners are paired with: they see what the learners see, and the second
+#: chases the targets the environment assigns, as the learners' own observations and reward do.
+PAIRED_PLANNERS = ("classical (incomplete information)", "classical (environment's assignment)")
 #: The figures where less is better: a paired difference below zero is better on these.
 LOWER_IS_BETTER = frozenset({"tec", "uav_conflicts"})
 
 
 def _pairs(rows: dict[str, Any]) -> list[tuple[str, str]]:
     """The pairs a report compares seed by seed: CMD-MADDPG against each other learner, and
-    each learner against the planner with the same incomplete information."""
+    each learner against the planners with the same incomplete information."""
     learned = [m for m in METHODS if m in rows]
     pairs = [("cmd-maddpg", m) for m in learned if m != "cmd-maddpg" and "cmd-maddpg" in rows]
-    return pairs + [(m, PAIRED_PLANNER) for m in learned if PAIRED_PLANNER in rows]
+    return pairs + [(m, p) for p in PAIRED_PLANNERS if p in rows for m in learned]
 
 
 def paired(rows: dict[str, Any]) -> list[str]:
@@ -161,7 +169,9 @@ def write_report(
         "each table cell is the mean over seeds of the per-seed means, ± the 95 % interval "
         "over seeds (none for one seed). The classical planner is evaluated on the same "
         "evaluation seeds, and its evaluations are recorded beside the learners' "
-        "(`classical-full/`, `classical-incomplete/`). Trajectory pictures: each method's "
+        f"({', '.join(f'`{p.folder}/`' for p in PLANNERS.values())}; the last chases the "
+        "target the environment assigns each UAV, as the learners' observation and reward "
+        "do, where the others re-plan the matching). Trajectory pictures: each method's "
         f"lowest seed, from one initial condition (env seed {TRAJECTORY_SEED}).",
         "What we tried, and how we read these results: [experiments.md](experiments.md).",
     ]

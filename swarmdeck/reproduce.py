@@ -212,7 +212,7 @@ def planner_record(
             algo="classical",
             scenario=unit.scenario,
             seed=again.seed(unit.seed),
-            overrides={**fields, "full_information": PLANNERS[unit.name]},
+            overrides={**fields, **PLANNERS[unit.name].fields},
         )
 
     record = load_record(unit.record_path(records), unit)

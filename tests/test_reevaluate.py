@@ -66,14 +66,14 @@ def test_runs_and_planner_are_evaluated_under_the_eval_set_too(tmp_path: Path) -
     assert judged["all"]["episode_length"]["mean"] <= 4
     assert record["eval"]["all"]["episode_length"]["mean"] > 4
     assert judged["machine"] == machine()
-    for planner in ("classical-full", "classical-incomplete"):
+    for planner in ("classical-full", "classical-incomplete", "classical-env-assignment"):
         evals = _record(tmp_path, planner, 0)["evals"]
         assert evals[OTHER]["all"]["episode_length"]["mean"] <= 4
 
     report = tmp_path / "docs" / "results.md"
     tables = _tables(report)
     also = tables[f"Evaluated with `{OTHER}`"]
-    assert set(also) == set(tables["3a2o"])  # the learner and both planners
+    assert set(also) == set(tables["3a2o"])  # the learner and the three planners
     assert also["maddpg"][0] == "2"
     assert len(also["maddpg"]) == len(tables["3a2o"]["maddpg"]) - 1  # no training column
     assert "--eval-set threat_shield=false --eval-set max_steps=4" in report.read_text()
@@ -144,7 +144,7 @@ def test_runs_and_planner_are_evaluated_again_on_fresh_episodes(tmp_path: Path) 
     for metric in ("capture_rate", "tec", "reward", "episode_length"):
         assert judged["all"][metric]["mean"] == pytest.approx(direct["all"][metric]["mean"], 1e-3)
     assert direct["all"]["reward"]["mean"] != own_seed["all"]["reward"]["mean"]
-    for planner in ("classical-full", "classical-incomplete"):
+    for planner in ("classical-full", "classical-incomplete", "classical-env-assignment"):
         assert _record(tmp_path, planner, 0)["evals"][key]["episodes"] == 3
 
     report = tmp_path / "docs" / "results.md"

@@ -18,7 +18,7 @@ from swarmdeck import reproduce
 from swarmdeck.evaluate import evaluate, interval
 from swarmdeck.figures import image_tag
 from swarmdeck.records import Unit, block_means, grid, machine
-from swarmdeck.report import PAIRED_PLANNER, _verdicts, coverage, paired
+from swarmdeck.report import PAIRED_PLANNERS, _verdicts, coverage, paired
 from swarmdeck.reproduce import main
 from swarmdeck.scheduler import next_fitting, run_units, unit_bytes
 from tests.grid import grid_args
@@ -64,6 +64,7 @@ def test_tiny_reproduction_writes_the_report_and_its_records(tmp_path: Path) -> 
         "cmd-maddpg",
         "classical (full information)",
         "classical (incomplete information)",
+        "classical (environment's assignment)",
     }  # only the methods asked for
     assert all(cells[0] == "2" for cells in rows.values())  # two seeds in every row
     assert "--set max_steps=10" in text
@@ -80,6 +81,7 @@ def test_tiny_reproduction_writes_the_report_and_its_records(tmp_path: Path) -> 
     assert "than maddpg" in text
     assert "| cmd-maddpg − maddpg | 2 |" in text  # compared seed by seed too
     assert "| maddpg − classical (incomplete information) | 2 |" in text
+    assert "| cmd-maddpg − classical (environment's assignment) | 2 |" in text
     assert "cmd-maddpg against maddpg: clearly better on " in text
     for image in ("3a2o-tec.png", "3a2o-reward.png", "3a2o-trajectories-cmd-maddpg.png"):
         assert (tmp_path / "docs" / "img" / image).stat().st_size > 1000
@@ -98,6 +100,18 @@ def test_tiny_reproduction_writes_the_report_and_its_records(tmp_path: Path) -> 
     state = torch.load(folder / "checkpoint.pt", weights_only=True)
     assert "replay" not in state["learner"]
     assert "actor" in state["learner"]
+    # The planner that chases the environment's assignment, as the learners' reward does,
+    # with their information; evaluated on the seed the others are.
+    env_planner = json.loads(
+        (tmp_path / "docs/data/results/3a2o/classical-env-assignment/seed1.json").read_text()
+    )
+    assert env_planner["spec"]["configs"]["planner"]["assignment"] == "env"
+    assert env_planner["spec"]["configs"]["planner"]["full_information"] is False
+    hungarian = json.loads(
+        (tmp_path / "docs/data/results/3a2o/classical-incomplete/seed1.json").read_text()
+    )
+    assert hungarian["spec"]["configs"]["planner"]["assignment"] == "hungarian"
+    assert env_planner["eval"]["episodes"] == hungarian["eval"]["episodes"] == 2
     assert evaluate(2, checkpoint=folder)["episodes"] == 2
 
 
@@ -423,27 +437,34 @@ def test_the_report_pairs_methods_by_seed() -> None:
     # CMD-MADDPG captures 0.02 more than MADDPG on every seed, and has fewer conflicts; the
     # seeds differ far more among themselves, so the intervals side by side overlap.
     hard = {0: 0.5, 1: 0.7, 2: 0.9}
+    planner, env_planner = PAIRED_PLANNERS
     rows = {
         "maddpg": _row({s: _figures(c, 0.1, 1.0) for s, c in hard.items()}),
         "cmd-maddpg": _row(
             {s: _figures(c + 0.02, 0.1 + (0.05 if s else -0.05), 0.5) for s, c in hard.items()}
         ),
         # The planner has two of the seeds: the learners are paired with it on those two.
-        PAIRED_PLANNER: _row({s: _figures(1.0, 0.0, 0.0) for s in (0, 1)}),
+        planner: _row({s: _figures(1.0, 0.0, 0.0) for s in (0, 1)}),
+        # The one chasing the environment's assignment has all three, and captures less.
+        env_planner: _row({s: _figures(0.9, 0.0, 0.0) for s in hard}),
     }
     text = "\n".join(paired(rows))
     assert "does **not** capture clearly more than maddpg" in _verdicts(rows)
     assert "| cmd-maddpg − maddpg | 3 | +0.020 ± 0.000 |" in text
-    assert f"| maddpg − {PAIRED_PLANNER} | 2 | -0.400 ± " in text
+    assert f"| maddpg − {planner} | 2 | -0.400 ± " in text
+    assert f"| cmd-maddpg − {env_planner} | 3 | -0.180 ± " in text
+    # The learners against the planners, in the order of PAIRED_PLANNERS.
+    assert text.index(f"| cmd-maddpg − {planner} |") < text.index(f"| maddpg − {env_planner} |")
     # TEC differs both ways over the seeds: no verdict on it.
     assert (
         "cmd-maddpg against maddpg: clearly better on capture rate, UAV-UAV conflicts, "
         "efficiency, reward, clearly worse on nothing;" in text
     )
-    assert f"maddpg against {PAIRED_PLANNER}: clearly better on nothing, clearly worse on " in text
+    assert f"maddpg against {planner}: clearly better on nothing, clearly worse on " in text
 
     # One seed in common is no pairing.
-    rows[PAIRED_PLANNER] = _row({0: _figures(1.0, 0.0, 0.0)})
+    rows[planner] = _row({0: _figures(1.0, 0.0, 0.0)})
+    rows[env_planner] = _row({1: _figures(1.0, 0.0, 0.0)})
     rows["maddpg"] = _row({5: _figures(0.5, 0.1, 1.0), 6: _figures(0.6, 0.1, 1.0)})
     assert paired(rows) == [
         "No pair of methods shares two seeds: nothing is compared seed by seed.\n"
