@@ -53,9 +53,8 @@ class Planner(NamedTuple):
 
 
 #: The classical planner's rows. With incomplete information it sees what the learners see;
-#: with the environment's assignment as well, it chases the target each UAV observes as its
-#: own (and whose distance the reward counts), as the learners taught with
-#: ``planner_imitation_assignment=env`` are shown, where its default re-plans the matching.
+#: kept to the environment's assignment as well, it chases the target each UAV observes as
+#: its own and whose distance the reward counts, where its default re-plans the matching.
 PLANNERS: dict[str, Planner] = {
     "classical (full information)": Planner("classical-full", {"full_information": True}),
     "classical (incomplete information)": Planner(
