@@ -78,9 +78,9 @@ def _verdicts(rows: dict[str, Any]) -> str:
     )
 
 
-#: The planners the learners are paired with: they see what the learners see, and the second
-#: chases the targets the environment assigns, as the learners' own observations and reward do.
-PAIRED_PLANNERS = ("classical (incomplete information)", "classical (environment's assignment)")
+#: The planners the learners are paired with: those that see what the learners see (with its
+#: own matching, then kept to the environment's assignment), in the order of PLANNERS.
+PAIRED_PLANNERS = tuple(n for n, p in PLANNERS.items() if not p.fields["full_information"])
 #: The figures where less is better: a paired difference below zero is better on these.
 LOWER_IS_BETTER = frozenset({"tec", "uav_conflicts"})
 
